@@ -1,0 +1,1 @@
+"""Flight controller: the sliding-mode control-allocation core and the autopilot around it."""

@@ -1,0 +1,109 @@
+"""Effectiveness-weighted control allocation with a singularity guard (paper eq. 14-18, 42).
+
+    u = W B2^T (B2 W^2 B2^T)^-1 nu,      W = diag(w_1 .. w_8)       (eq. 42, SPEC §6)
+
+so that ``B2 W u = nu``: the rotors, as effective as the FDI says they are,
+deliver the demanded virtual control.  ``nu`` is the *total* virtual control,
+trim included, and ``Omega_cmd = sqrt(clip(u, Omega_min^2, Omega_max^2))``.
+
+``B2 W^2 B2^T`` is singular when the remaining rotors cannot produce all four
+axes (for this airframe: both rotors of a pair lost).  It is never inverted
+blindly: when its smallest eigenvalue, normalised by the healthy matrix's,
+falls below a threshold, the allocator gives up yaw first (thrust, roll and
+pitch with the same weighted pseudo-inverse), then roll and pitch (thrust only),
+and says so in :attr:`Allocation.authority`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Axes allocated at each authority level, best first.
+AUTHORITY_LEVELS = (
+    ("full", (0, 1, 2, 3)),
+    ("no_yaw", (0, 1, 2)),
+    ("thrust_only", (0,)),
+)
+AUTHORITY_NONE = "none"
+
+
+@dataclass(frozen=True)
+class Allocation:
+    omega_cmd: tuple          # rotor-speed commands, rad/s, within the speed limits
+    u: np.ndarray             # unclipped allocation u = Omega^2 (eq. 42)
+    authority: str            # "full", "no_yaw", "thrust_only" or "none"
+    saturated: bool           # a usable rotor's demand was outside the speed limits
+
+
+def relative_min_eigenvalue(B2: np.ndarray, w: np.ndarray, rows=(0, 1, 2, 3)) -> float:
+    """Smallest eigenvalue of ``B2_r W^2 B2_r^T`` after normalising by the healthy matrix's
+    diagonal, divided by the healthy one's: 1 for ``W = I``, 0 when singular."""
+    B = B2[list(rows)]
+    healthy = B @ B.T
+    scale = 1.0 / np.sqrt(np.diag(healthy))
+    normalised = lambda G: (G * scale[:, None]) * scale[None, :]   # noqa: E731
+    lam0 = np.linalg.eigvalsh(normalised(healthy))[0]
+    lam = np.linalg.eigvalsh(normalised((B * (w * w)) @ B.T))[0]
+    return float(lam / lam0)
+
+
+def weighted_pseudo_inverse(B: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``W B^T (B W^2 B^T)^-1`` (eq. 16 with the square of eq. 42)."""
+    G = (B * (w * w)) @ B.T
+    return (B.T * w[:, None]) @ np.linalg.inv(G)
+
+
+class EffectivenessWeightedAllocator:
+    """Eq. 42 with the guard; the matrix is recomputed only when ``W`` changes."""
+
+    def __init__(self, B2: np.ndarray, omega_min: float, omega_max: float,
+                 min_relative_eigenvalue: float):
+        self.B2 = np.asarray(B2, dtype=float)
+        self.n_rotors = self.B2.shape[1]
+        self.u_min = omega_min * omega_min
+        self.u_max = omega_max * omega_max
+        self.omega_min = omega_min
+        self.omega_max = omega_max
+        self.min_relative_eigenvalue = min_relative_eigenvalue
+        self._w_key: tuple | None = None
+        self._matrix = np.zeros((self.n_rotors, 4))
+        self._rows: tuple = ()
+        self.authority = "full"
+
+    def _plan(self, w: np.ndarray) -> None:
+        for name, rows in AUTHORITY_LEVELS:
+            if relative_min_eigenvalue(self.B2, w, rows) >= self.min_relative_eigenvalue:
+                self._matrix = weighted_pseudo_inverse(self.B2[list(rows)], w)
+                self._rows = rows
+                self.authority = name
+                return
+        self._matrix = np.zeros((self.n_rotors, 0))
+        self._rows = ()
+        self.authority = AUTHORITY_NONE
+
+    def allocate(self, nu: np.ndarray, w) -> Allocation:
+        key = tuple(w)
+        if key != self._w_key:
+            self._w_key = key
+            self._plan(np.clip(np.asarray(key, dtype=float), 0.0, 1.0))
+        if self._rows == (0, 1, 2, 3):
+            u = self._matrix @ nu
+        elif self._rows:
+            u = self._matrix @ nu[list(self._rows)]
+        else:
+            u = np.zeros(self.n_rotors)
+        if not np.all(np.isfinite(u)):
+            # cannot happen with a guarded matrix and a finite demand; never fly NaN
+            u = np.zeros(self.n_rotors)
+        lo, hi = self.u_min, self.u_max
+        saturated = False
+        omega = []
+        for ui, wi in zip(u.tolist(), key):
+            if ui < lo or ui > hi:
+                saturated = saturated or wi > 0.0
+                ui = lo if ui < lo else hi
+            omega.append(math.sqrt(ui))
+        return Allocation(tuple(omega), u, self.authority, saturated)

@@ -1,0 +1,111 @@
+"""The flight-control core the flight controller runs every period (paper Fig. 1).
+
+Position loop -> sliding-mode virtual controller -> effectiveness-weighted
+allocation, with the FDI feeding ``W``.  Pure: the caller supplies the state,
+the measured rotor speeds, the reference and the period, and applies the
+returned rotor-speed commands.  The same object runs in the real-time flight
+controller, in lockstep and in the in-process batch runner.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.config import ControllerParams, VehicleParams
+from autopilot.control.allocation import EffectivenessWeightedAllocator
+from autopilot.control.effectiveness import trim_virtual_control
+from autopilot.control.fdi import RotorSpeedFdi
+from autopilot.control.position import attitude_demand
+from autopilot.control.sliding_surface import ControllerDesign, design_controller
+from autopilot.control.smc import SlidingModeController
+from autopilot.scenario import Reference
+
+FDI_MODES = ("estimate", "off", "manual")
+
+
+@dataclass(frozen=True)
+class CoreOutput:
+    omega_cmd: tuple        # rotor-speed commands (rad/s)
+    nu: np.ndarray          # total virtual control, trim included
+    attitude_demand: tuple  # (phi_c, theta_c, psi_c) into the inner loop, before the prefilter
+    w_est: tuple            # effectiveness used by the allocator
+    authority: str          # allocation authority level
+    saturated: bool
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class FlightCore:
+    def __init__(self, vehicle: VehicleParams, controller: ControllerParams,
+                 design: ControllerDesign | None = None):
+        self.vehicle = vehicle
+        self.params = controller
+        self.design = design if design is not None else design_controller(vehicle, controller)
+        self.smc = SlidingModeController(self.design, controller.sliding_mode.switching)
+        self.allocator = EffectivenessWeightedAllocator(
+            self.design.B2, vehicle.omega_min, vehicle.omega_max,
+            controller.allocation.min_relative_eigenvalue)
+        self.fdi = RotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s)
+        self.fdi_mode = "estimate"
+        self.manual_w = (1.0,) * 8
+        self._trim = trim_virtual_control(vehicle)
+        self._g = vehicle.g
+        self._last_cmd: tuple | None = None
+        self._x = np.zeros(8)
+        self._Y_c = np.zeros(4)
+
+    def engage(self, state, previous_command=None) -> None:
+        """Start (or restart) the controller bumplessly at ``state``; ``previous_command`` is
+        what the rotors were last told (for the FDI's first comparison)."""
+        self.smc.engage(self._design_state(state, psi_ref=state[5]))
+        self.fdi.reset()
+        self._last_cmd = tuple(previous_command) if previous_command is not None else None
+
+    def _design_state(self, state, psi_ref: float) -> np.ndarray:
+        x = self._x
+        x[0] = state[2]
+        x[1] = state[3]
+        x[2] = state[4]
+        x[3] = psi_ref + wrap_angle(state[5] - psi_ref)
+        x[4] = state[8]
+        x[5] = state[9]
+        x[6] = state[10]
+        x[7] = state[11]
+        return x
+
+    def effectiveness(self, omega_meas, dt: float) -> tuple:
+        if self._last_cmd is not None:
+            w = self.fdi.update(omega_meas, self._last_cmd, dt)
+        else:
+            w = self.fdi.w
+        if self.fdi_mode == "estimate":
+            return w
+        if self.fdi_mode == "manual":
+            return self.manual_w
+        return (1.0,) * 8
+
+    def step(self, state, omega_meas, ref: Reference, dt: float) -> CoreOutput:
+        """One control period.  ``state`` is ``[x y z phi theta psi vx vy vz p q r]``."""
+        w = self.effectiveness(omega_meas, dt)
+        phi_c, theta_c = attitude_demand(ref.x - state[0], ref.y - state[1], state[6],
+                                         state[7], state[5], self.params.position, self._g)
+        x = self._design_state(state, ref.psi)
+        Y_c = self._Y_c
+        Y_c[0] = ref.z
+        Y_c[1] = phi_c
+        Y_c[2] = theta_c
+        Y_c[3] = ref.psi
+        if not self.smc.engaged:
+            self.smc.engage(x)
+        v_hat = self.smc.update(x, Y_c, dt)
+        nu = v_hat + self._trim
+        alloc = self.allocator.allocate(nu, w)
+        self._last_cmd = alloc.omega_cmd
+        return CoreOutput(alloc.omega_cmd, nu, (phi_c, theta_c, ref.psi), w,
+                          alloc.authority, alloc.saturated)

@@ -1,0 +1,1 @@
+"""Ground-side tools: flight analysis and figures (and the octo-gcs command)."""

@@ -1,0 +1,43 @@
+# Flight-controller design and gains (SPEC §6-9; paper §3-4).
+rate_hz: 400                 # fixed control-loop rate
+
+sliding_mode:                # SPEC §7, eq. 44-49
+  # Quadratic-optimal sliding-surface weights on x_a = [x_c(4); z phi theta psi; z_dot p q r]
+  Q_diag: [10, 100, 100, 100, 1, 1, 1, 1, 1, 1, 1, 1]
+  Phi_a_diag: [-10, -10, -10, -10]   # stable design matrix of the reaching law
+  rho: 10.0                  # nonlinear modulation gain
+  delta: 0.01                # sigmoid smoothing of s_a / ||s_a||
+  Gamma_diag: [-20, -20, -20, -20]   # reference prefilter, eq. 45
+  # Sampling of the switching term at the control rate: implicit (backward Euler,
+  # no numerical chatter) or explicit (eq. 49 at the present s_a).  See autopilot/control/smc.py.
+  switching: implicit
+
+position:                    # SPEC §8: PD on x and y gives the roll and pitch demands
+  kp: [1.0, 1.0]             # x, y
+  kd: [7.0, 7.0]
+  output_unit: deg           # deg: PD output is a tilt angle in degrees; accel: m/s^2 (tilt = a/g)
+  tilt_limit_deg: 30.0
+
+allocation:                  # SPEC §6, eq. 42
+  # Guard: B2 W^2 B2^T is treated as singular when its smallest eigenvalue,
+  # normalised by the healthy (W = I) matrix, falls below this.
+  min_relative_eigenvalue: 1.0e-3
+
+fdi:                         # SPEC §9: effectiveness from measured vs expected rotor speed
+  # Below this expected speed the ratio is not judged; the estimate is held.
+  min_expected_speed_rad_s: 30.0
+  # Assumed measurement noise of the rotor-speed sensor (for the change detector).
+  speed_noise_std_rad_s: 1.0
+  # CUSUM change detector on the normalised residual (drift k, threshold h, in sigmas).
+  cusum_drift: 1.0
+  cusum_threshold: 6.0
+  # Time constant of the estimate's smoothing between detected changes (s).
+  smoothing_time_s: 0.2
+  # A rotor is reported degraded below this estimate, failed at or below `failed_below`.
+  degraded_below: 0.8
+  failed_below: 0.05
+
+limits:
+  # The vehicle is declared lost beyond these (SPEC §10).
+  lost_tilt_deg: 60.0
+  lost_altitude_error_m: 5.0

@@ -1,0 +1,26 @@
+# Octorotor vehicle parameters (SPEC §2, §3; paper §4).
+# Units: SI, rotor speed in rad/s.  The allocation variable is u_i = Omega_i^2.
+mass_kg: 1.3
+inertia_kg_m2:
+  Ixx: 0.0150
+  Iyy: 0.0150
+  Izz: 0.0026          # the paper prints "I_xx = 0.0026"; it is Izz
+thrust_factor_b: 3.13e-5   # N s^2
+drag_factor_d: 7.5e-7      # N m s^2
+rotor_inertia_Jr: 6.0e-5   # kg m^2
+arm_length_L_m: 0.23
+# moment arm l = L cos(arm_angle): the star layout's pi/8 (22.5 deg)
+arm_angle_deg: 22.5
+gravity_m_s2: 9.8
+rotor_speed_min_rad_s: 0.0
+rotor_speed_max_rad_s: 600.0
+# First-order motor lag (s).  0 = none, as in the paper; profiles override it.
+motor_time_constant_s: 0.0
+# Rotor map B_Om (eq. 5) as sign patterns, rotor 1..8, FRD torques:
+#   roll  row: -1 = rotor on the right (+y) side, +1 = left
+#   pitch row: +1 = front (+x), -1 = behind
+#   yaw   row: reaction-torque sign (also the sign in Omega_r, eq. 4)
+rotor_map:
+  roll:  [0, 0, -1, -1, 0, 0, 1, 1]
+  pitch: [1, 1, 0, 0, -1, -1, 0, 0]
+  yaw:   [-1, -1, 1, 1, -1, -1, 1, 1]

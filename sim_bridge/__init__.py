@@ -1,0 +1,1 @@
+"""Plant simulator: the nonlinear octorotor, its faults and gusts, and the simulator processes."""

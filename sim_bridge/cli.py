@@ -1,0 +1,111 @@
+"""``octo-sim``: the plant simulator's command line.
+
+``octo-sim offline SCENARIO`` flies a scenario in one process with the flight
+controller's core, at the real rates and with no network, and prints the
+metrics JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from autopilot.cli.common import guarded, write_json
+from autopilot.config import load_params
+from autopilot.control.sliding_surface import design_controller
+from autopilot.scenario import load_scenario, scenario_names
+from sim_bridge.offline import flight_metrics, fly
+
+
+def _offline_parser(sub) -> None:
+    ap = sub.add_parser("offline", help="fly a scenario in process (no network)",
+                        description="Fly SCENARIO in process with the flight-control core and "
+                                    "the plant at their real rates; for a scenario with faults "
+                                    "also fly its fault-free twin (same seed) and compare.")
+    ap.add_argument("scenario", help="a shipped scenario name (e.g. paper/r2468) or a YAML path")
+    ap.add_argument("--profile", help="plant profile: paper, realistic, ... or a YAML path "
+                                      "(default: the scenario's)")
+    ap.add_argument("--seed", type=int, help="seed for gusts and noise (default: the scenario's)")
+    ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
+    ap.add_argument("--duration", type=float, metavar="S",
+                    help="fly only the first S seconds of the scenario")
+    ap.add_argument("--no-twin", action="store_true", help="do not fly the fault-free twin")
+    ap.add_argument("--json", metavar="OUT", help="write the metrics JSON here ('-' = stdout, "
+                                                  "the default)")
+    ap.add_argument("--log", metavar="FILE.csv", help="write one CSV row per control step")
+    ap.add_argument("--twin-log", metavar="FILE.csv", help="write the twin's log too")
+    ap.add_argument("--plot", metavar="DIR", help="write paper-style figures (needs matplotlib)")
+
+
+def run_offline(args) -> int:
+    scenario = load_scenario(args.scenario, args.params)
+    profile = args.profile or scenario.profile
+    params = load_params(args.params, profile=profile)
+    seed = scenario.seed if args.seed is None else args.seed
+    if args.seed is not None and args.seed < 0:
+        print("error: --seed: must be >= 0", file=sys.stderr)
+        return 2
+    if args.duration is not None and not 0 < args.duration <= scenario.duration_s:
+        print(f"error: --duration: must be in (0, {scenario.duration_s:g}]", file=sys.stderr)
+        return 2
+    design = design_controller(params.vehicle, params.controller)
+    fly_twin = bool(scenario.faults) and not args.no_twin
+
+    wall0 = time.perf_counter()
+    flight = fly(scenario, params, seed, design, args.duration)
+    twin = fly(scenario.fault_free_twin(), params, seed, design, args.duration) if fly_twin else None
+    wall = time.perf_counter() - wall0
+
+    result = flight_metrics(flight, params, twin)
+    flown_s = result["duration_s"] * (2 if twin else 1)
+    result["wall_s"] = round(wall, 4)
+    result["rtf"] = round(flown_s / wall, 2) if wall > 0 else None
+    result["rtf_includes_twin"] = twin is not None
+    keys = ["scenario", "profile", "seed", "duration_s", "wall_s", "rtf", "rtf_includes_twin"]
+    result = {k: result[k] for k in keys} | {k: v for k, v in result.items() if k not in keys}
+
+    if args.log:
+        _write_log(flight, args.log)
+    if args.twin_log and twin is not None:
+        _write_log(twin, args.twin_log)
+    if args.plot:
+        from gcs_tools.figures import write_figures
+        events = [(f.t, f"rotor {f.rotor}" + (f" {f.effectiveness:g}" if f.kind == "effectiveness"
+                                               else f" {f.kind}")) for f in scenario.faults]
+        try:
+            paths = write_figures(args.plot, flight.log, twin.log if twin else None,
+                                  title=f"{scenario.name} ({params.profile.name})", events=events)
+        except RuntimeError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"figures: {', '.join(str(p) for p in paths)}", file=sys.stderr)
+    write_json(result, args.json)
+    return 0
+
+
+def _write_log(flight, path) -> None:
+    from autopilot.flight_log import COLUMNS, write_csv
+    import numpy as np
+    write_csv(path, COLUMNS, np.column_stack([flight.log[c] for c in COLUMNS]))
+
+
+@guarded
+def main(argv=None) -> int:
+    """The octorotor plant simulator."""
+    ap = argparse.ArgumentParser(prog="octo-sim", description=main.__doc__)
+    sub = ap.add_subparsers(dest="command")
+    _offline_parser(sub)
+    sub.add_parser("scenarios", help="list the shipped scenarios")
+    args = ap.parse_args(argv)
+    if args.command == "offline":
+        return run_offline(args)
+    if args.command == "scenarios":
+        print("\n".join(scenario_names()))
+        return 0
+    ap.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
