@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
@@ -68,7 +69,8 @@ def read_yaml(path: str | Path) -> dict:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(path, "", f"expected a mapping at the top level, got {type(data).__name__}")
+        raise ConfigError(path, "", "expected a mapping at the top level, "
+                          f"got {type(data).__name__}")
     return data
 
 
@@ -78,7 +80,8 @@ class Section:
 
     def __init__(self, data: Mapping, file: str | Path, prefix: str = ""):
         if not isinstance(data, Mapping):
-            raise ConfigError(file, prefix or "(top)", f"expected a mapping, got {type(data).__name__}")
+            raise ConfigError(file, prefix or "(top)",
+                              f"expected a mapping, got {type(data).__name__}")
         self.data = data
         self.file = file
         self.prefix = prefix
@@ -101,7 +104,7 @@ class Section:
             return default
         return self.data[name]
 
-    def section(self, name: str, required: bool = True) -> "Section":
+    def section(self, name: str, required: bool = True) -> Section:
         value = self.raw(name, ... if required else {})
         if value is None:
             value = {}
@@ -141,7 +144,8 @@ class Section:
             raise self.fail(name, f"expected true or false, got {_describe(value)}")
         return value
 
-    def string(self, name: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+    def string(self, name: str, default: Any = ..., *,
+               choices: tuple[str, ...] | None = None) -> str:
         value = self.raw(name, default)
         if not isinstance(value, str):
             raise self.fail(name, f"expected a string, got {_describe(value)}")
@@ -211,12 +215,12 @@ class VehicleParams:
         """Signs of eq. 4, ``Omega_r = sum_i sign_i Omega_i``: the yaw-row pattern."""
         return self.yaw_signs
 
-    def scaled(self, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> "VehicleParams":
+    def scaled(self, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> VehicleParams:
         return dataclasses.replace(
             self, mass=self.mass * mass_scale, Ixx=self.Ixx * inertia_scale,
             Iyy=self.Iyy * inertia_scale, Izz=self.Izz * inertia_scale)
 
-    def with_overrides(self, **changes) -> "VehicleParams":
+    def with_overrides(self, **changes) -> VehicleParams:
         return dataclasses.replace(self, **changes)
 
 
@@ -258,7 +262,8 @@ def parse_vehicle(data: Mapping, file: str | Path) -> VehicleParams:
     signs = np.array([[1.0] * 8, vehicle.roll_signs, vehicle.pitch_signs, vehicle.yaw_signs])
     if np.linalg.matrix_rank(signs) < 4:
         raise ConfigError(file, "rotor_map",
-                          "singular rotor map: thrust, roll, pitch and yaw rows are not independent")
+                          "singular rotor map: thrust, roll, pitch and yaw rows "
+                          "are not independent")
     hover_u = vehicle.mass * vehicle.g / (8.0 * vehicle.b)
     if math.sqrt(hover_u) >= vehicle.omega_max:
         raise ConfigError(file, "rotor_speed_max_rad_s",

@@ -23,7 +23,7 @@ FAULT_TYPES = ("effectiveness", "stuck", "restore")
 
 @dataclass(frozen=True)
 class SetpointChange:
-    """At ``t`` the named axes head for ``targets``: a ramp at ``rate`` (m/s or deg/s), or a step."""
+    """At ``t`` the named axes head for ``targets``: a ramp at ``rate`` (m/s, deg/s) or a step."""
 
     t: float
     targets: dict
@@ -111,7 +111,7 @@ class Scenario:
     def reference(self) -> ReferenceSchedule:
         return ReferenceSchedule(list(self.setpoints), initial=(*self.initial_position, 0.0))
 
-    def fault_free_twin(self) -> "Scenario":
+    def fault_free_twin(self) -> Scenario:
         """The same flight without faults (same profile, seed and manoeuvre)."""
         return Scenario(self.name + "#twin", self.path, self.description + " (fault-free twin)",
                         self.duration_s, self.profile, self.seed, self.setpoints, (),

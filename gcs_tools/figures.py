@@ -28,10 +28,10 @@ backend is touched.
 
 from __future__ import annotations
 
-import csv
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -54,7 +54,8 @@ def run_offline(args) -> int:
 
     wall0 = time.perf_counter()
     flight = fly(scenario, params, seed, design, args.duration)
-    twin = fly(scenario.fault_free_twin(), params, seed, design, args.duration) if fly_twin else None
+    twin = (fly(scenario.fault_free_twin(), params, seed, design, args.duration)
+            if fly_twin else None)
     wall = time.perf_counter() - wall0
 
     result = flight_metrics(flight, params, twin)
@@ -85,8 +86,9 @@ def run_offline(args) -> int:
 
 
 def _write_log(flight, path) -> None:
-    from autopilot.flight_log import COLUMNS, write_csv
     import numpy as np
+
+    from autopilot.flight_log import COLUMNS, write_csv
     write_csv(path, COLUMNS, np.column_stack([flight.log[c] for c in COLUMNS]))
 
 

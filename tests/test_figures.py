@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from gcs_tools.figures import REQUIRED_COLUMNS, read_csv_log, write_figures  # noqa: E402
+from gcs_tools.figures import REQUIRED_COLUMNS, read_csv_log, write_figures
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 10_000
@@ -158,9 +158,9 @@ def test_missing_csv_raises_value_error_with_file_name(tmp_path):
     "text, reason",
     [
         ("", "empty"),
-        ("t,x\n0,1\n1\n", "row 3"),
+        ("t,x\n0,1\n1\n", "line 3"),
         ("t,x\n0,abc\n", "abc"),
-        ("t,t\n0,1\n", "duplicated"),
+        ("t,t\n0,1\n", "repeated"),
     ],
 )
 def test_garbled_csv_raises_value_error_with_file_name(tmp_path, text, reason):

@@ -2,8 +2,8 @@
 
 One topic per module, in the order of the paper:
 
-- :mod:`.effectiveness` -- rotor map ``B_Om`` (eq. 5), design model ``A, B_v`` and ``B2`` (eq. 6-12, 43)
-- :mod:`.sliding_surface` -- integral-action augmentation and the quadratic-optimal surface (eq. 44-48)
+- :mod:`.effectiveness` -- rotor map ``B_Om`` (eq. 5), design model and ``B2`` (eq. 6-12, 43)
+- :mod:`.sliding_surface` -- integral action and the quadratic-optimal surface (eq. 44-48)
 - :mod:`.smc` -- the virtual controller with prefilter and smoothed unit vector (eq. 45, 49)
 - :mod:`.allocation` -- effectiveness-weighted pseudo-inverse with a singularity guard (eq. 42)
 - :mod:`.fdi` -- rotor-effectiveness estimates from measured rotor speeds (paper §4.1)

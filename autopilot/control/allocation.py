@@ -44,7 +44,7 @@ def relative_min_eigenvalue(B2: np.ndarray, w: np.ndarray, rows=(0, 1, 2, 3)) ->
     B = B2[list(rows)]
     healthy = B @ B.T
     scale = 1.0 / np.sqrt(np.diag(healthy))
-    normalised = lambda G: (G * scale[:, None]) * scale[None, :]   # noqa: E731
+    normalised = lambda G: (G * scale[:, None]) * scale[None, :]
     lam0 = np.linalg.eigvalsh(normalised(healthy))[0]
     lam = np.linalg.eigvalsh(normalised((B * (w * w)) @ B.T))[0]
     return float(lam / lam0)

@@ -33,7 +33,6 @@ import numpy as np
 
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign
 
-
 SWITCHING_MODES = ("implicit", "explicit")
 
 
