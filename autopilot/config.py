@@ -40,7 +40,7 @@ class ConfigError(Exception):
         self.key = key
         self.reason = reason
         where = f"{self.file}: {key}" if key else self.file
-        super().__init__(f"{where}: {reason}")
+        super().__init__(" ".join(f"{where}: {reason}".splitlines()))
 
 
 def params_dir() -> Path:
@@ -66,6 +66,8 @@ def read_yaml(path: str | Path) -> dict:
         line = f"line {mark.line + 1}" if mark is not None else "parse"
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise ConfigError(path, line, f"invalid YAML: {problem}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        raise ConfigError(path, "parse", f"invalid YAML: {exc}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -118,7 +120,10 @@ class Section:
     def _check_number(self, name, value, lo, hi, lo_open, hi_open) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(name, f"expected a number, got {_describe(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.fail(name, "must be finite, got an integer too large") from None
         if not math.isfinite(value):
             raise self.fail(name, f"must be finite, got {value}")
         if lo is not None and (value <= lo if lo_open else value < lo):
@@ -398,9 +403,12 @@ class PlantParams:
     inertia_scale: float
 
 
-def parse_plant(data: Mapping, file: str | Path, base: PlantParams | None = None) -> PlantParams:
-    """Parse plant options.  With ``base`` every key is optional (a profile's overrides)."""
-    sec = Section(data, file)
+def parse_plant(data: Mapping, file: str | Path, base: PlantParams | None = None,
+                prefix: str = "") -> PlantParams:
+    """Parse plant options.  With ``base`` every key is optional (a profile's overrides).
+
+    ``prefix`` is the key path of the options inside ``file`` (``plant`` in a profile)."""
+    sec = Section(data, file, prefix)
 
     def d(value):
         return ... if base is None else value
@@ -454,7 +462,9 @@ def parse_profile(data: Mapping, file: str | Path, name: str, base_plant: PlantP
         if vs.has(key):
             overrides[attr] = vs.number(key, lo=0.0, hi=1.0)
     vs.finish()
-    plant = parse_plant(sec.raw("plant", {}) or {}, file, base=base_plant)
+    plant_data = sec.raw("plant", {})
+    plant = parse_plant({} if plant_data is None else plant_data, file, base=base_plant,
+                        prefix="plant")
     sec.finish()
     return Profile(name, description, overrides, plant)
 
@@ -514,8 +524,9 @@ def load_params(directory: str | Path | None = None, profile: str = "paper",
     prof = parse_profile(read_yaml(prof_path), prof_path, Path(profile).stem, plant)
     vehicle = vehicle.with_overrides(**prof.vehicle_overrides)
     if prof.plant.rate_hz < controller.rate_hz:
-        raise ConfigError(prof_path if "rate_hz" in (read_yaml(prof_path).get("plant") or {})
-                          else ppath, "rate_hz",
+        in_profile = "rate_hz" in (read_yaml(prof_path).get("plant") or {})
+        raise ConfigError(prof_path if in_profile else ppath,
+                          "plant.rate_hz" if in_profile else "rate_hz",
                           f"plant rate {prof.plant.rate_hz:g} Hz is below the controller's "
                           f"{controller.rate_hz:g} Hz")
     return Params(vehicle, controller, prof.plant, prof, directory)

@@ -10,6 +10,7 @@ in-process runner and the flight controller fly the same demands.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,23 +69,23 @@ class ReferenceSchedule:
         self._initial = dict(zip(AXES, initial))
         # per axis: list of (t_start, value_start, target, rate or None)
         self._segments: dict[str, list[tuple]] = {a: [] for a in AXES}
+        self._starts: dict[str, list[float]] = {a: [] for a in AXES}
         for change in self.changes:
             for axis, target in change.targets.items():
                 start = self._value(axis, change.t)
                 self._segments[axis].append((change.t, start, target, change.rate))
+                self._starts[axis].append(change.t)
 
     def _value(self, axis: str, t: float) -> float:
-        value = self._initial[axis]
-        for t0, v0, target, rate in self._segments[axis]:
-            if t < t0:
-                break
-            if rate is None:
-                value = target
-            else:
-                travel = rate * (t - t0)
-                gap = target - v0
-                value = target if abs(gap) <= travel else v0 + math.copysign(travel, gap)
-        return value
+        k = bisect.bisect_right(self._starts[axis], t)
+        if k == 0:
+            return self._initial[axis]
+        t0, v0, target, rate = self._segments[axis][k - 1]
+        if rate is None:
+            return target
+        travel = rate * (t - t0)
+        gap = target - v0
+        return target if abs(gap) <= travel else v0 + math.copysign(travel, gap)
 
     def at(self, t: float) -> Reference:
         return Reference(
@@ -173,12 +174,14 @@ def _parse_faults(items, file, duration: float) -> list[FaultEvent]:
         kind = sec.string("type", "effectiveness", choices=FAULT_TYPES)
         if sec.has("rotor") == sec.has("rotors"):
             raise ConfigError(file, f"faults[{i}]", "give exactly one of rotor or rotors")
+        rotor_key = "rotor" if sec.has("rotor") else "rotors"
         rotors = [sec.raw("rotor")] if sec.has("rotor") else sec.raw("rotors")
         if not isinstance(rotors, list) or not rotors:
             raise sec.fail("rotors", "expected a non-empty list of rotor numbers")
         for rotor in rotors:
             if isinstance(rotor, bool) or not isinstance(rotor, int) or not 1 <= rotor <= N_ROTORS:
-                raise sec.fail("rotors", f"rotor must be an integer 1..{N_ROTORS}, got {rotor!r}")
+                raise sec.fail(rotor_key,
+                               f"rotor must be an integer 1..{N_ROTORS}, got {rotor!r}")
         w = 0.0
         if kind == "effectiveness":
             w = sec.number("effectiveness", lo=0.0, hi=1.0)

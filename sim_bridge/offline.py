@@ -72,7 +72,7 @@ def fly(scenario: Scenario, params: Params, seed: int | None = None,
         ref = reference.at(t)
         out = core.step(state, omega_meas, ref, period)
         authority[out.authority] = authority.get(out.authority, 0.0) + period
-        saturated_steps += out.saturated
+        saturated_steps += out.saturated and not plant.on_ground
         log.append((t, *state, *plant.omega, *out.w_est, ref.x, ref.y, ref.z,
                     *out.attitude_demand, *out.nu.tolist(), *out.omega_cmd,
                     *plant.effectiveness))

@@ -38,20 +38,39 @@ class Allocation:
     saturated: bool           # a usable rotor's demand was outside the speed limits
 
 
+class _AxisSet:
+    """The rows of ``B2`` allocated at one authority level, normalised once so that the
+    healthy ``B W^2 B^T`` has a unit diagonal (``Bn = D B``)."""
+
+    def __init__(self, B2: np.ndarray, rows: tuple):
+        self.rows = rows
+        B = B2[list(rows)]
+        self.scale = 1.0 / np.sqrt(np.einsum("ij,ij->i", B, B))     # D
+        self.Bn = B * self.scale[:, None]
+        self.lam_healthy = float(np.linalg.eigvalsh(self.Bn @ self.Bn.T)[0])
+
+    def gram(self, w: np.ndarray) -> np.ndarray:
+        """``D B W^2 B^T D``."""
+        return (self.Bn * (w * w)) @ self.Bn.T
+
+    def relative_min_eigenvalue(self, w: np.ndarray) -> float:
+        return float(np.linalg.eigvalsh(self.gram(w))[0]) / self.lam_healthy
+
+    def pseudo_inverse(self, w: np.ndarray, gram: np.ndarray | None = None) -> np.ndarray:
+        """``W B^T (B W^2 B^T)^-1 = W Bn^T (Bn W^2 Bn^T)^-1 D``."""
+        gram = self.gram(w) if gram is None else gram
+        return ((self.Bn.T * w[:, None]) @ np.linalg.inv(gram)) * self.scale[None, :]
+
+
 def relative_min_eigenvalue(B2: np.ndarray, w: np.ndarray, rows=(0, 1, 2, 3)) -> float:
     """Smallest eigenvalue of ``B2_r W^2 B2_r^T`` after normalising by the healthy matrix's
     diagonal, divided by the healthy one's: 1 for ``W = I``, 0 when singular."""
-    B = B2[list(rows)]
-    healthy = B @ B.T
-    scale = 1.0 / np.sqrt(np.diag(healthy))
-    normalised = lambda G: (G * scale[:, None]) * scale[None, :]
-    lam0 = np.linalg.eigvalsh(normalised(healthy))[0]
-    lam = np.linalg.eigvalsh(normalised((B * (w * w)) @ B.T))[0]
-    return float(lam / lam0)
+    return _AxisSet(B2, tuple(rows)).relative_min_eigenvalue(np.asarray(w, dtype=float))
 
 
 def weighted_pseudo_inverse(B: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``W B^T (B W^2 B^T)^-1`` (eq. 16 with the square of eq. 42)."""
+    w = np.asarray(w, dtype=float)
     G = (B * (w * w)) @ B.T
     return (B.T * w[:, None]) @ np.linalg.inv(G)
 
@@ -68,16 +87,19 @@ class EffectivenessWeightedAllocator:
         self.omega_min = omega_min
         self.omega_max = omega_max
         self.min_relative_eigenvalue = min_relative_eigenvalue
+        self._axis_sets = [(name, _AxisSet(self.B2, rows)) for name, rows in AUTHORITY_LEVELS]
         self._w_key: tuple | None = None
         self._matrix = np.zeros((self.n_rotors, 4))
         self._rows: tuple = ()
         self.authority = "full"
 
     def _plan(self, w: np.ndarray) -> None:
-        for name, rows in AUTHORITY_LEVELS:
-            if relative_min_eigenvalue(self.B2, w, rows) >= self.min_relative_eigenvalue:
-                self._matrix = weighted_pseudo_inverse(self.B2[list(rows)], w)
-                self._rows = rows
+        for name, axes in self._axis_sets:
+            gram = axes.gram(w)
+            lam = float(np.linalg.eigvalsh(gram)[0]) / axes.lam_healthy
+            if lam >= self.min_relative_eigenvalue:
+                self._matrix = axes.pseudo_inverse(w, gram)
+                self._rows = axes.rows
                 self.authority = name
                 return
         self._matrix = np.zeros((self.n_rotors, 0))

@@ -69,14 +69,9 @@ class FlightCore:
 
     def _design_state(self, state, psi_ref: float) -> np.ndarray:
         x = self._x
-        x[0] = state[2]
-        x[1] = state[3]
-        x[2] = state[4]
+        x[0:3] = state[2:5]                       # z, phi, theta
         x[3] = psi_ref + wrap_angle(state[5] - psi_ref)
-        x[4] = state[8]
-        x[5] = state[9]
-        x[6] = state[10]
-        x[7] = state[11]
+        x[4:8] = state[8:12]                      # z_dot, p, q, r
         return x
 
     def effectiveness(self, omega_meas, dt: float) -> tuple:
@@ -97,10 +92,7 @@ class FlightCore:
                                          state[7], state[5], self.params.position, self._g)
         x = self._design_state(state, ref.psi)
         Y_c = self._Y_c
-        Y_c[0] = ref.z
-        Y_c[1] = phi_c
-        Y_c[2] = theta_c
-        Y_c[3] = ref.psi
+        Y_c[:] = (ref.z, phi_c, theta_c, ref.psi)
         if not self.smc.engaged:
             self.smc.engage(x)
         v_hat = self.smc.update(x, Y_c, dt)

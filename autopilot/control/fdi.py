@@ -43,6 +43,7 @@ class RotorSpeedFdi:
         """Forget everything: all rotors healthy."""
         n = self.n
         self.eta = [1.0] * n
+        self._w = (1.0,) * n
         self._last_meas: list | None = None
         self._g_up = [0.0] * n
         self._g_down = [0.0] * n
@@ -54,7 +55,8 @@ class RotorSpeedFdi:
 
     @property
     def w(self) -> tuple:
-        return tuple(min(max(e, 0.0), 1.0) ** 2 for e in self.eta)
+        """The effectiveness estimates ``w_i = clip(eta_i, 0, 1)^2``."""
+        return self._w
 
     def _set_dt(self, dt: float) -> None:
         self._dt = dt
@@ -76,43 +78,52 @@ class RotorSpeedFdi:
         last = self._last_meas
         self._last_meas = list(measured)
         if last is None and self._a > 0.0:
-            return self.w
+            return self._w
         p = self.params
         a = self._a
-        one_minus_a = 1.0 - a
+        gain = 1.0 - a
         sigma0 = p.speed_noise_std * self._noise_gain
         k, h = p.cusum_drift, p.cusum_threshold
         alpha = self._alpha
+        min_speed = p.min_expected_speed
+        eta = self.eta
+        g_up, g_down = self._g_up, self._g_down
+        changed = False
         for i in range(self.n):
             c = commanded[i]
-            if c < p.min_expected_speed:
-                continue
-            m = measured[i]
-            raw = (m - a * last[i]) / (one_minus_a * c) if a > 0.0 else m / c
-            sigma = sigma0 / c
-            z = (raw - self.eta[i]) / sigma
-            self._g_up[i] = gu = self._g_up[i] + z - k
-            self._g_down[i] = gd = self._g_down[i] - z - k
-            if gu <= 0.0:
-                self._g_up[i], self._sum_up[i], self._n_up[i] = 0.0, 0.0, 0
-            else:
+            if c < min_speed:
+                continue              # too slow to judge: hold the estimate
+            raw = (measured[i] - a * last[i]) / (gain * c) if a > 0.0 else measured[i] / c
+            est = eta[i]
+            z = (raw - est) * c / sigma0          # residual in standard deviations
+            gu = g_up[i] + z - k
+            gd = g_down[i] - z - k
+            if gu > 0.0:
+                g_up[i] = gu
                 self._sum_up[i] += raw
                 self._n_up[i] += 1
-            if gd <= 0.0:
-                self._g_down[i], self._sum_down[i], self._n_down[i] = 0.0, 0.0, 0
-            else:
+            elif g_up[i] != 0.0 or self._n_up[i]:
+                g_up[i], self._sum_up[i], self._n_up[i] = 0.0, 0.0, 0
+            if gd > 0.0:
+                g_down[i] = gd
                 self._sum_down[i] += raw
                 self._n_down[i] += 1
+            elif g_down[i] != 0.0 or self._n_down[i]:
+                g_down[i], self._sum_down[i], self._n_down[i] = 0.0, 0.0, 0
             if gu > h or gd > h:
-                if gu > h:
-                    mean = self._sum_up[i] / self._n_up[i]
-                else:
-                    mean = self._sum_down[i] / self._n_down[i]
-                self.eta[i] = min(max(mean, 0.0), 1.0)
-                self._g_up[i] = self._g_down[i] = 0.0
+                # a change: restart at the mean of the raw samples since it began
+                new = (self._sum_up[i] / self._n_up[i] if gu > h
+                       else self._sum_down[i] / self._n_down[i])
+                new = min(max(new, 0.0), 1.0)
+                g_up[i] = g_down[i] = 0.0
                 self._sum_up[i] = self._sum_down[i] = 0.0
                 self._n_up[i] = self._n_down[i] = 0
                 self.changes += 1
             else:
-                self.eta[i] += alpha * (raw - self.eta[i])
-        return self.w
+                new = est + alpha * (raw - est)
+            if new != est:
+                eta[i] = new
+                changed = True
+        if changed:
+            self._w = tuple(min(max(e, 0.0), 1.0) ** 2 for e in eta)
+        return self._w

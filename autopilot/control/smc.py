@@ -51,38 +51,52 @@ def implicit_switching_term(c: np.ndarray, rho: float, delta: float, dt: float) 
 
 
 class SlidingModeController:
-    """Holds the controller states ``x_c`` (integral action) and ``y_c`` (filtered demand)."""
+    """Holds the controller states ``x_c`` (integral action) and ``y_c`` (filtered demand).
+
+    They live in one buffer ``[x_c; x; y_c]`` so that one matrix product gives
+    both the linear control ``L_a x_a + L_c y_c`` and the switching function ``s_a``.
+    """
 
     def __init__(self, design: ControllerDesign, switching: str = "implicit"):
         if switching not in SWITCHING_MODES:
             raise ValueError(f"switching must be one of {SWITCHING_MODES}, got {switching!r}")
         self.switching = switching
-        self._phi_diag = np.diag(design.Phi_a).copy()
         self.design = design
+        m = N_OUTPUTS
         n_a = design.S_a.shape[1]
-        # One product gives both the linear control and the switching function.
-        self._K = np.vstack([design.L_a, design.S_a])            # 8 x 12
-        self._Kc = np.vstack([design.L_c, np.zeros((N_OUTPUTS, N_OUTPUTS))])
-        self._M_c = design.M_a[:, :N_OUTPUTS]                    # acts on x_c
-        self._M_y = design.M_a[:, N_OUTPUTS:]                    # acts on z, phi, theta, psi
+        self._n_a = n_a
+        # rows 0..3: [L_a  L_c] (linear control); rows 4..7: [S_a  0] (switching function)
+        self._K = np.block([[design.L_a, design.L_c],
+                            [design.S_a, np.zeros((m, m))]])
+        self._M_c = design.M_a[:, :m]                    # acts on x_c
+        self._M_y = design.M_a[:, m:]                    # acts on z, phi, theta, psi
+        self._phi_diag = np.diag(design.Phi_a).copy()
         self._gamma = np.diag(design.Gamma).copy()
         self._gamma_dt = None
         self._gamma_decay = None
         self.rho = design.rho
         self.delta = design.delta
-        self.x_c = np.zeros(N_OUTPUTS)
-        self.y_c = np.zeros(N_OUTPUTS)
-        self.s_a = np.zeros(N_OUTPUTS)
-        self._x_a = np.zeros(n_a)
+        self._buf = np.zeros(n_a + m)                    # [x_c; x; y_c]
+        self.s_a = np.zeros(m)
         self.engaged = False
+
+    @property
+    def x_c(self) -> np.ndarray:
+        return self._buf[:N_OUTPUTS].copy()
+
+    @property
+    def y_c(self) -> np.ndarray:
+        return self._buf[self._n_a:].copy()
 
     def engage(self, x: np.ndarray) -> None:
         """Bumpless start (SPEC §7): ``y_c`` starts at the present outputs and ``x_c`` is
         chosen so that ``s_a = M_c x_c + M_y C_c x + x2 = 0``."""
+        m = N_OUTPUTS
         x = np.asarray(x, dtype=float)
-        self.y_c = x[:N_OUTPUTS].copy()
-        self.x_c = np.linalg.solve(self._M_c, -(self._M_y @ x[:N_OUTPUTS] + x[N_OUTPUTS:]))
-        self.s_a = np.zeros(N_OUTPUTS)
+        self._buf[m:self._n_a] = x
+        self._buf[self._n_a:] = x[:m]
+        self._buf[:m] = np.linalg.solve(self._M_c, -(self._M_y @ x[:m] + x[m:]))
+        self.s_a = np.zeros(m)
         self.engaged = True
 
     def _decay(self, dt: float) -> np.ndarray:
@@ -96,20 +110,21 @@ class SlidingModeController:
         then advances ``x_c`` (eq. 44, forward Euler) and ``y_c`` (eq. 45, exact)."""
         if not self.engaged:
             self.engage(x)
-        x_a = self._x_a
-        x_a[:N_OUTPUTS] = self.x_c
-        x_a[N_OUTPUTS:] = x
-        both = self._K @ x_a + self._Kc @ self.y_c
-        s_a = both[N_OUTPUTS:]
+        m, n_a = N_OUTPUTS, self._n_a
+        buf = self._buf
+        buf[m:n_a] = x
+        both = self._K @ buf
+        s_a = both[m:]
         if self.switching == "implicit":
             c = s_a + dt * (self._phi_diag * s_a)
-            v_hat = both[:N_OUTPUTS] + implicit_switching_term(c, self.rho, self.delta, dt)
+            v_hat = both[:m] + implicit_switching_term(c, self.rho, self.delta, dt)
         else:
             norm = math.sqrt(float(s_a @ s_a))
-            v_hat = both[:N_OUTPUTS] - (self.rho / (norm + self.delta)) * s_a
+            v_hat = both[:m] - (self.rho / (norm + self.delta)) * s_a
         self.s_a = s_a
+        y_c = buf[n_a:]
         # eq. 44: x_c_dot = y_c - C_c x
-        self.x_c = self.x_c + dt * (self.y_c - x[:N_OUTPUTS])
+        buf[:m] += dt * (y_c - buf[m:2 * m])
         # eq. 45: y_c_dot = Gamma (y_c - Y_c), exact over dt for a constant demand
-        self.y_c = Y_c + self._decay(dt) * (self.y_c - Y_c)
+        buf[n_a:] = Y_c + self._decay(dt) * (y_c - Y_c)
         return v_hat
