@@ -63,7 +63,7 @@ def refused(directory: Path, profile: str = "paper", **kwargs) -> ConfigError:
     assert text.startswith(err.file), text
     assert text.endswith(err.reason), text
     if err.key:
-        assert text == f"{err.file}: {err.key}: {err.reason}"
+        assert text == " ".join(f"{err.file}: {err.key}: {err.reason}".splitlines())
     return err
 
 

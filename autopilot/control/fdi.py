@@ -15,8 +15,11 @@ one sample after the fact (``a = 0`` without lag: the plain speed ratio):
 That inversion amplifies measurement noise (its standard deviation is
 ``sigma sqrt(1 + a^2) / ((1 - a) Omega_cmd)``), so the estimate is held steady
 by a smoothing filter and moved at once only when a two-sided CUSUM test on the
-normalised residual detects a change; the estimate then restarts at the mean
-of the raw samples since the change began.  ``w_i = clip(eta_hat, 0, 1)^2``.
+normalised residual detects a change.  The estimate then restarts at the mean
+of the raw samples after the change (those of the alarm's run nearer the new
+level than the old) and averages the samples that follow until the smoothing
+filter is the slower of the two.
+``w_i = clip(eta_hat, 0, 1)^2``.
 Below ``min_expected_speed`` the ratio is not judged and the estimate is held.
 """
 
@@ -25,6 +28,24 @@ from __future__ import annotations
 import math
 
 from autopilot.config import FdiParams
+
+#: Longest CUSUM run kept per rotor and direction (bounds memory; runs are short).
+_MAX_RUN = 64
+
+
+def _post_change_mean(run_raw: list, before: float) -> tuple[float, int]:
+    """Mean and count of the raw samples after the change that raised an alarm.
+
+    Walking back from the newest sample, a sample belongs to the new level while it is
+    nearer the mean of the samples after it than the old estimate ``before``.
+    """
+    total, count = run_raw[-1], 1
+    for raw in reversed(run_raw[:-1]):
+        if abs(raw - total / count) >= abs(raw - before):
+            break
+        total += raw
+        count += 1
+    return total / count, count
 
 
 class RotorSpeedFdi:
@@ -45,12 +66,10 @@ class RotorSpeedFdi:
         self.eta = [1.0] * n
         self._w = (1.0,) * n
         self._last_meas: list | None = None
-        self._g_up = [0.0] * n
-        self._g_down = [0.0] * n
-        self._sum_up = [0.0] * n
-        self._sum_down = [0.0] * n
-        self._n_up = [0] * n
-        self._n_down = [0] * n
+        # per rotor and direction: the current CUSUM run (statistic and raw samples)
+        self._g = [[0.0, 0.0] for _ in range(n)]
+        self._run_raw = [([], []) for _ in range(n)]
+        self._since_change = [math.inf] * n
         self.changes = 0
 
     @property
@@ -87,7 +106,6 @@ class RotorSpeedFdi:
         alpha = self._alpha
         min_speed = p.min_expected_speed
         eta = self.eta
-        g_up, g_down = self._g_up, self._g_down
         changed = False
         for i in range(self.n):
             c = commanded[i]
@@ -96,31 +114,34 @@ class RotorSpeedFdi:
             raw = (measured[i] - a * last[i]) / (gain * c) if a > 0.0 else measured[i] / c
             est = eta[i]
             z = (raw - est) * c / sigma0          # residual in standard deviations
-            gu = g_up[i] + z - k
-            gd = g_down[i] - z - k
-            if gu > 0.0:
-                g_up[i] = gu
-                self._sum_up[i] += raw
-                self._n_up[i] += 1
-            elif g_up[i] != 0.0 or self._n_up[i]:
-                g_up[i], self._sum_up[i], self._n_up[i] = 0.0, 0.0, 0
-            if gd > 0.0:
-                g_down[i] = gd
-                self._sum_down[i] += raw
-                self._n_down[i] += 1
-            elif g_down[i] != 0.0 or self._n_down[i]:
-                g_down[i], self._sum_down[i], self._n_down[i] = 0.0, 0.0, 0
-            if gu > h or gd > h:
-                # a change: restart at the mean of the raw samples since it began
-                new = (self._sum_up[i] / self._n_up[i] if gu > h
-                       else self._sum_down[i] / self._n_down[i])
-                new = min(max(new, 0.0), 1.0)
-                g_up[i] = g_down[i] = 0.0
-                self._sum_up[i] = self._sum_down[i] = 0.0
-                self._n_up[i] = self._n_down[i] = 0
+            g = self._g[i]
+            alarm = False
+            for d, step in ((0, z - k), (1, -z - k)):     # 0: upward change, 1: downward
+                gd = g[d] + step
+                run_raw = self._run_raw[i][d]
+                if gd > 0.0:
+                    g[d] = gd
+                    if len(run_raw) == _MAX_RUN:
+                        del run_raw[0]
+                    run_raw.append(raw)
+                    alarm = alarm or gd > h
+                else:
+                    g[d] = 0.0
+                    if run_raw:
+                        run_raw.clear()
+            if alarm:
+                d = 0 if g[0] > h else 1
+                mean, count = _post_change_mean(self._run_raw[i][d], est)
+                new = min(max(mean, 0.0), 1.0)
+                self._since_change[i] = count
+                for dd in (0, 1):
+                    g[dd] = 0.0
+                    self._run_raw[i][dd].clear()
                 self.changes += 1
             else:
-                new = est + alpha * (raw - est)
+                n_since = self._since_change[i] + 1
+                self._since_change[i] = n_since
+                new = est + max(alpha, 1.0 / n_since) * (raw - est)
             if new != est:
                 eta[i] = new
                 changed = True
