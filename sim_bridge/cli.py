@@ -72,8 +72,7 @@ def run_offline(args) -> int:
         _write_log(twin, args.twin_log)
     if args.plot:
         from gcs_tools.figures import write_figures
-        events = [(f.t, f"rotor {f.rotor}" + (f" {f.effectiveness:g}" if f.kind == "effectiveness"
-                                               else f" {f.kind}")) for f in scenario.faults]
+        events = fault_events(scenario.faults)
         try:
             paths = write_figures(args.plot, flight.log, twin.log if twin else None,
                                   title=f"{scenario.name} ({params.profile.name})", events=events)
@@ -83,6 +82,16 @@ def run_offline(args) -> int:
         print(f"figures: {', '.join(str(p) for p in paths)}", file=sys.stderr)
     write_json(result, args.json)
     return 0
+
+
+def fault_events(faults) -> list[tuple[float, str]]:
+    """Figure markers: one per fault time and kind, e.g. ``rotors 2,4,6,8 -> 0.5``."""
+    groups: dict[tuple, list[int]] = {}
+    for f in faults:
+        what = f"{f.effectiveness:g}" if f.kind == "effectiveness" else f.kind
+        groups.setdefault((f.t, what), []).append(f.rotor)
+    return [(t, f"rotor{'s' if len(r) > 1 else ''} {','.join(map(str, r))} -> {what}")
+            for (t, what), r in groups.items()]
 
 
 def _write_log(flight, path) -> None:
