@@ -6,10 +6,14 @@ Required columns (``octo-sim offline --log``, ``octo-sitl --log``)::
 
 followed by the demands and controls that make the log self-explaining::
 
-    x_ref,y_ref,z_ref,phi_c,theta_c,psi_c,nu1..nu4,omega_cmd1..omega_cmd8,w_true1..w_true8
+    x_ref,y_ref,z_ref,phi_c,theta_c,psi_c,nu1..nu4,omega_cmd1..omega_cmd8,w_true1..w_true8,
+    saturated,authority
 
 Units: s, m (NED), rad, m/s, rad/s.  ``omega`` are the rotor speeds the plant
-spins, ``w_est`` the effectiveness the allocator used, ``w_true`` the plant's.
+spins (in process) or the measured ones (through the simulator link), ``w_est``
+the effectiveness the allocator used, ``w_true`` the plant's, ``saturated`` 1
+when the allocation of a usable rotor was clipped, ``authority`` the allocation
+level (0 full, 1 no yaw, 2 thrust only, 3 none).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ REQUIRED_COLUMNS: tuple[str, ...] = (
 )
 EXTRA_COLUMNS: tuple[str, ...] = (
     "x_ref", "y_ref", "z_ref", "phi_c", "theta_c", "psi_c", "nu1", "nu2", "nu3", "nu4",
-    *_rotor_columns("omega_cmd"), *_rotor_columns("w_true"),
+    *_rotor_columns("omega_cmd"), *_rotor_columns("w_true"), "saturated", "authority",
 )
 COLUMNS: tuple[str, ...] = REQUIRED_COLUMNS + EXTRA_COLUMNS
 

@@ -22,6 +22,9 @@ allocation:                  # SPEC §6, eq. 42
   # Guard: B2 W^2 B2^T is treated as singular when its smallest eigenvalue,
   # normalised by the healthy (W = I) matrix, falls below this.
   min_relative_eigenvalue: 1.0e-3
+  # The allocation matrix is re-solved when an effectiveness estimate has moved by more
+  # than this since the last solve (the thrust error it leaves is at most this fraction).
+  replan_tolerance: 1.0e-4
 
 fdi:                         # SPEC §9: effectiveness from measured vs expected rotor speed
   # Below this expected speed the ratio is not judged; the estimate is held.

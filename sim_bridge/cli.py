@@ -1,21 +1,161 @@
 """``octo-sim``: the plant simulator's command line.
 
+``octo-sim [run] [options]`` runs the plant simulator process behind its MAVLink
+UDP link (:mod:`sim_bridge.simulator`); ``run`` is the default whenever the first
+argument is not another command.
+
 ``octo-sim offline SCENARIO`` flies a scenario in one process with the flight
 controller's core, at the real rates and with no network, and prints the
 metrics JSON.
+
+``octo-sim scenarios`` lists the shipped scenarios.
 """
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
+import math
 import sys
 import time
 
 from autopilot.cli.common import guarded, write_json
-from autopilot.config import load_params
+from autopilot.config import load_params, load_sitl
 from autopilot.control.sliding_surface import design_controller
 from autopilot.scenario import load_scenario, scenario_names
 from sim_bridge.offline import flight_metrics, fly
+
+COMMANDS = ("offline", "scenarios", "run")
+HELP_FLAGS = ("-h", "--help")
+UNSET = object()
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument error is one line on stderr and exit code 2."""
+
+    def error(self, message):
+        print(f"error: {self.prog}: {message}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port in 0..65535, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def _speedup(text: str) -> float | None:
+    if text == "max":
+        return None
+    try:
+        return _positive(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 0 or 'max', got {text!r}") from None
+
+
+def _host(text: str) -> str:
+    if text != "localhost":
+        try:
+            ipaddress.IPv4Address(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an IPv4 address or localhost, got {text!r}") from None
+    return text
+
+
+def _run_parser(sub) -> argparse.ArgumentParser:
+    ap = sub.add_parser("run", help="run the plant simulator behind its MAVLink link "
+                                    "(the default command)",
+                        description="Run the octorotor plant for a flight controller on the "
+                                    "MAVLink simulator link (HIL_ACTUATOR_CONTROLS in, "
+                                    "HIL_STATE_QUATERNION + ODOMETRY + ESC telemetry out). "
+                                    "Simulation time starts when the vehicle arms.")
+    ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
+    ap.add_argument("--profile", help="plant profile: paper, realistic, ... or a YAML path "
+                                      "(default: the scenario's, else paper)")
+    ap.add_argument("--scenario", metavar="NAME|PATH",
+                    help="take the fault schedule, seed and initial position of a scenario")
+    ap.add_argument("--twin", action="store_true",
+                    help="fly the scenario's fault-free twin (same seed, no faults)")
+    ap.add_argument("--seed", type=_seed, metavar="N",
+                    help="seed for gusts and noise (default: the scenario's, else plant.seed)")
+    ap.add_argument("--bind", type=_host, metavar="ADDR",
+                    help="listen on this address (default: sim_link.address of sitl.yaml)")
+    ap.add_argument("--port", type=_port, metavar="N",
+                    help="listen on this UDP port (default: sim_link.port of sitl.yaml)")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="step one control period per actuator command (else real time)")
+    ap.add_argument("--speedup", type=_speedup, metavar="X|max", default=UNSET,
+                    help="lockstep: keep simulation time within X times wall time "
+                         "(default 1; max: as fast as the controller answers)")
+    ap.add_argument("--duration", type=_positive, metavar="S",
+                    help="stop when simulation time reaches S seconds (default: run until "
+                         "stopped)")
+    ap.add_argument("--stats-json", metavar="FILE", help="write the counters here at exit")
+    return ap
+
+
+def run_simulator(args, parser) -> int:
+    from sim_bridge.simulator import Simulator, is_loopback, lockstep_period_us
+
+    speedup = 1.0
+    if args.speedup is not UNSET:
+        if not args.lockstep:
+            parser.error("argument --speedup: only with --lockstep")
+        speedup = args.speedup
+    if args.twin and not args.scenario:
+        parser.error("argument --twin: only with --scenario")
+    scenario = load_scenario(args.scenario, args.params) if args.scenario else None
+    profile = args.profile or (scenario.profile if scenario is not None else "paper")
+    params = load_params(args.params, profile=profile)
+    sitl = load_sitl(args.params)
+    if args.twin:
+        scenario = scenario.fault_free_twin()
+    if args.lockstep:
+        try:
+            lockstep_period_us(params.controller.rate_hz)
+        except ValueError as exc:
+            print(f"error: --lockstep: {exc}", file=sys.stderr, flush=True)
+            return 2
+    bind = args.bind if args.bind is not None else sitl.sim.host
+    port = args.port if args.port is not None else sitl.sim.port
+    if not is_loopback(bind):
+        print(f"warning: the simulator listens on {bind}, beyond this machine",
+              file=sys.stderr, flush=True)
+    try:
+        sim = Simulator(params, sitl, scenario=scenario, seed=args.seed, bind=bind, port=port,
+                        lockstep=args.lockstep, speedup=speedup, duration_s=args.duration,
+                        stats_json=args.stats_json)
+    except OSError as exc:
+        print(f"error: cannot listen on {bind}:{port}: {exc.strerror or exc}",
+              file=sys.stderr, flush=True)
+        return 1
+    return sim.run()
 
 
 def _offline_parser(sub) -> None:
@@ -104,11 +244,17 @@ def _write_log(flight, path) -> None:
 @guarded
 def main(argv=None) -> int:
     """The octorotor plant simulator."""
-    ap = argparse.ArgumentParser(prog="octo-sim", description=main.__doc__)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or (argv[0] not in COMMANDS and argv[0] not in HELP_FLAGS):
+        argv.insert(0, "run")
+    ap = OneLineParser(prog="octo-sim", description=main.__doc__)
     sub = ap.add_subparsers(dest="command")
+    run_parser = _run_parser(sub)
     _offline_parser(sub)
     sub.add_parser("scenarios", help="list the shipped scenarios")
     args = ap.parse_args(argv)
+    if args.command == "run":
+        return run_simulator(args, run_parser)
     if args.command == "offline":
         return run_offline(args)
     if args.command == "scenarios":

@@ -98,3 +98,28 @@ def fdi_false_alarms(log, degraded_below: float) -> dict:
         seconds += float(np.count_nonzero(alarm)) * dt
         episodes += int(np.count_nonzero(alarm[1:] & ~alarm[:-1]) + int(alarm[0]))
     return {"episodes": episodes, "seconds": round(seconds, 6), "lowest_healthy_estimate": lowest}
+
+
+def saturated_time(log, ground: bool) -> float:
+    """Seconds with a usable rotor's allocation clipped, while airborne (with a ground,
+    steps resting on it, ``z >= 0`` and no vertical speed, do not count)."""
+    sat = log["saturated"] > 0.5
+    if ground:
+        sat &= ~((log["z"] >= -1e-6) & (np.abs(log["vz"]) < 1e-6))
+    return round(float(np.count_nonzero(sat)) * _step(log), 6)
+
+
+def authority_time(log) -> dict:
+    """Seconds flown at each allocation authority level."""
+    from autopilot.control.allocation import AUTHORITY_CODES
+    out = {}
+    for name, code in AUTHORITY_CODES.items():
+        n = int(np.count_nonzero(log["authority"] == code))
+        if n:
+            out[name] = round(n * _step(log), 6)
+    return out
+
+
+def _step(log) -> float:
+    t = log["t"]
+    return float(t[1] - t[0]) if len(t) > 1 else 0.0

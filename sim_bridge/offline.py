@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.config import Params
+from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
 from autopilot.control.sliding_surface import ControllerDesign, design_controller
 from autopilot.flight_log import FlightLog
@@ -30,8 +31,6 @@ class Flight:
     seed: int
     log: dict
     final_state: tuple
-    authority_levels: dict          # authority level -> seconds spent there
-    saturated_s: float
     steps: int
 
 
@@ -61,8 +60,6 @@ def fly(scenario: Scenario, params: Params, seed: int | None = None,
     reference = scenario.reference
     pending = list(scenario.faults)
     log = FlightLog(steps)
-    authority: dict[str, float] = {}
-    saturated_steps = 0
     for k in range(steps):
         t = k * period
         while pending and pending[0].t <= t + 1e-9:
@@ -71,17 +68,13 @@ def fly(scenario: Scenario, params: Params, seed: int | None = None,
         omega_meas = plant.measured_rotor_speeds()
         ref = reference.at(t)
         out = core.step(state, omega_meas, ref, period)
-        authority[out.authority] = authority.get(out.authority, 0.0) + period
-        saturated_steps += out.saturated and not plant.on_ground
         log.append((t, *state, *plant.omega, *out.w_est, ref.x, ref.y, ref.z,
                     *out.attitude_demand, *out.nu.tolist(), *out.omega_cmd,
-                    *plant.effectiveness))
+                    *plant.effectiveness, float(out.saturated), AUTHORITY_CODES[out.authority]))
         plant.advance(out.omega_cmd, period)
         if not np.isfinite(plant.state[2]):
             break
-    return Flight(scenario, seed, log.as_dict(), tuple(plant.state),
-                  {k: round(v, 6) for k, v in authority.items()},
-                  round(saturated_steps * period, 6), log.n)
+    return Flight(scenario, seed, log.as_dict(), tuple(plant.state), log.n)
 
 
 def flight_metrics(flight: Flight, params: Params, twin: Flight | None = None) -> dict:
@@ -100,8 +93,8 @@ def flight_metrics(flight: Flight, params: Params, twin: Flight | None = None) -
         "lost": lost,
         "lost_reason": reason,
         "max_omega": metrics.max_rotor_speed(log),
-        "saturated_s": flight.saturated_s,
-        "allocation_authority_s": flight.authority_levels,
+        "saturated_s": metrics.saturated_time(log, params.plant.ground),
+        "allocation_authority_s": metrics.authority_time(log),
         "final_pos": [float(v) for v in flight.final_state[:3]],
         "rms_track_pos_m": metrics.rms_tracking_error(log),
         "max_dpos_m": None,

@@ -74,7 +74,8 @@ def test_every_shipped_scenario_loads(name):
     assert isinstance(s, Scenario)
     assert s.name == name
     assert s.path.exists()
-    assert s.duration_s == 95.0
+    if name.startswith(("paper/", "beyond/")):       # the canonical manoeuvre
+        assert s.duration_s == 95.0
     assert s.profile in profile_names()
     assert isinstance(s.seed, int) and s.seed >= 0
     assert s.description

@@ -28,6 +28,8 @@ AUTHORITY_LEVELS = (
     ("thrust_only", (0,)),
 )
 AUTHORITY_NONE = "none"
+#: The level as a number, for logs: 0 full .. 3 none.
+AUTHORITY_CODES = {name: i for i, (name, _) in enumerate(AUTHORITY_LEVELS)} | {AUTHORITY_NONE: 3}
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,7 @@ class EffectivenessWeightedAllocator:
     """Eq. 42 with the guard; the matrix is recomputed only when ``W`` changes."""
 
     def __init__(self, B2: np.ndarray, omega_min: float, omega_max: float,
-                 min_relative_eigenvalue: float):
+                 min_relative_eigenvalue: float, replan_tolerance: float = 0.0):
         self.B2 = np.asarray(B2, dtype=float)
         self.n_rotors = self.B2.shape[1]
         self.u_min = omega_min * omega_min
@@ -87,6 +89,7 @@ class EffectivenessWeightedAllocator:
         self.omega_min = omega_min
         self.omega_max = omega_max
         self.min_relative_eigenvalue = min_relative_eigenvalue
+        self.replan_tolerance = replan_tolerance
         self._axis_sets = [(name, _AxisSet(self.B2, rows)) for name, rows in AUTHORITY_LEVELS]
         self._w_key: tuple | None = None
         self._matrix = np.zeros((self.n_rotors, 4))
@@ -106,11 +109,23 @@ class EffectivenessWeightedAllocator:
         self._rows = ()
         self.authority = AUTHORITY_NONE
 
+    def _needs_plan(self, key: tuple) -> bool:
+        old = self._w_key
+        if old is None:
+            return True
+        if key == old:
+            return False
+        tol = self.replan_tolerance
+        return any(abs(a - b) > tol or (a == 0.0) != (b == 0.0) for a, b in zip(key, old))
+
     def allocate(self, nu: np.ndarray, w) -> Allocation:
+        """Eq. 42 for the total virtual control ``nu`` and the effectiveness ``w``: the
+        matrix is re-solved when ``w`` moved by more than ``replan_tolerance``."""
         key = tuple(w)
-        if key != self._w_key:
+        if self._needs_plan(key):
             self._w_key = key
             self._plan(np.clip(np.asarray(key, dtype=float), 0.0, 1.0))
+        key = self._w_key
         if self._rows == (0, 1, 2, 3):
             u = self._matrix @ nu
         elif self._rows:

@@ -50,7 +50,8 @@ class FlightCore:
         self.smc = SlidingModeController(self.design, controller.sliding_mode.switching)
         self.allocator = EffectivenessWeightedAllocator(
             self.design.B2, vehicle.omega_min, vehicle.omega_max,
-            controller.allocation.min_relative_eigenvalue)
+            controller.allocation.min_relative_eigenvalue,
+            controller.allocation.replan_tolerance)
         self.fdi = RotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s)
         self.fdi_mode = "estimate"
         self.manual_w = (1.0,) * 8
@@ -75,7 +76,9 @@ class FlightCore:
         return x
 
     def effectiveness(self, omega_meas, dt: float) -> tuple:
-        if self._last_cmd is not None:
+        """The ``W`` for this period: the FDI's estimate from the rotor speeds measured now
+        (held when there is no new measurement), or the manual values, or all healthy."""
+        if omega_meas is not None and self._last_cmd is not None:
             w = self.fdi.update(omega_meas, self._last_cmd, dt)
         else:
             w = self.fdi.w
@@ -85,9 +88,12 @@ class FlightCore:
             return self.manual_w
         return (1.0,) * 8
 
-    def step(self, state, omega_meas, ref: Reference, dt: float) -> CoreOutput:
-        """One control period.  ``state`` is ``[x y z phi theta psi vx vy vz p q r]``."""
-        w = self.effectiveness(omega_meas, dt)
+    def step(self, state, omega_meas, ref: Reference, dt: float,
+             meas_dt: float | None = None) -> CoreOutput:
+        """One control period.  ``state`` is ``[x y z phi theta psi vx vy vz p q r]``;
+        ``omega_meas`` the rotor speeds measured since the last period (None: none new),
+        ``meas_dt`` the time since the previous measurement (default ``dt``)."""
+        w = self.effectiveness(omega_meas, dt if meas_dt is None else meas_dt)
         phi_c, theta_c = attitude_demand(ref.x - state[0], ref.y - state[1], state[6],
                                          state[7], state[5], self.params.position, self._g)
         x = self._design_state(state, ref.psi)

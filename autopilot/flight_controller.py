@@ -1,0 +1,502 @@
+"""The flight-controller process: the SMC allocation core on a fixed-rate loop, MAVLink
+to the simulator and to ground stations.
+
+Real time (default): one loop at ``controller.rate_hz`` on absolute deadlines of the
+monotonic clock (sleep, then spin the last ``realtime.spin_s``).  Each cycle drains
+what has arrived without blocking, keeps the newest simulator state by its
+``time_usec`` (older or repeated states are dropped and counted; datagrams
+superseded by a newer one are not even parsed), runs the core, sends
+``HIL_ACTUATOR_CONTROLS`` and serves the GCS links.  It measures itself: the
+period error (wake time minus deadline), the compute time of a cycle and missed
+periods.
+
+Lockstep: the loop runs on the simulator's clock.  Each new state (its
+``time_usec``) is answered with the controls for it, computed with the period as
+step; a state seen again (a resend) is answered with the same controls.
+
+Vehicle time is the time since arming: in lockstep the simulator's ``time_usec``
+(the simulator starts its clock when the vehicle arms), in real time the
+controller's own cycles since arming.  A scenario's setpoint schedule runs on it.
+
+The GCS links follow the PX4 SITL convention (SPEC §11) and carry HEARTBEAT,
+ATTITUDE, LOCAL_POSITION_NED, STATUSTEXT and the loop statistics as
+NAMED_VALUE_FLOAT at ``telemetry_hz.stats``: ``PERR_P99``, ``PERR_MAX`` (period
+error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
+``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost by
+sequence).  Commands get COMMAND_ACK ``UNSUPPORTED`` here.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import math
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import hil
+from autopilot.config import Params, SitlParams
+from autopilot.control.allocation import AUTHORITY_CODES
+from autopilot.control.core import FlightCore
+from autopilot.control.effectiveness import hover_speed
+from autopilot.flight_log import COLUMNS
+from autopilot.mavlink_codec import SIM_LINK_CODECS
+from autopilot.mavlink_udp import MavlinkUdp
+from autopilot.scenario import Reference, Scenario
+from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
+
+# PX4 custom modes (SPEC §11): custom_mode = main << 16 | sub << 24
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_SUB_AUTO_MISSION = 4
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass
+class SimLinkCounters:
+    states: int = 0            # states accepted (newest by time_usec)
+    dropped_stale: int = 0     # states not newer than the one in hand
+    superseded: int = 0        # datagrams skipped because a newer one came in the same cycle
+    invalid: int = 0           # frames from the simulator that made no usable state
+    foreign: int = 0           # frames from another system or component
+    duplicates_answered: int = 0
+    link_losses: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class CsvLog:
+    """Streams one row per control step to disk; flushed about once a second."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.fh = open(self.path, "w", encoding="utf-8", buffering=1 << 16)
+        self.fh.write(",".join(COLUMNS) + "\n")
+        self._last_flush = time.monotonic()
+
+    def write(self, row) -> None:
+        self.fh.write(",".join(f"{v:.10g}" for v in row) + "\n")
+        now = time.monotonic()
+        if now - self._last_flush >= 1.0:
+            self.fh.flush()
+            self._last_flush = now
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+@dataclass
+class Telemetry:
+    """Due times of the periodic GCS streams (wall clock, seconds)."""
+
+    rates: dict
+    due: dict = field(default_factory=dict)
+
+    def is_due(self, name: str, now: float) -> bool:
+        rate = self.rates.get(name, 0.0)
+        if rate <= 0.0:
+            return False
+        due = self.due.get(name, 0.0)
+        if now >= due:
+            self.due[name] = max(due + 1.0 / rate, now) if due else now + 1.0 / rate
+            return True
+        return False
+
+
+class FlightController:
+    def __init__(self, params: Params, sitl: SitlParams, *, scenario: Scenario | None = None,
+                 lockstep: bool = False, sim_endpoint: tuple[str, int] | None = None,
+                 gcs_ports: list[tuple[int, str, int]] | None = None, bind: str = "127.0.0.1",
+                 log_path: str | None = None, stats_path: str | None = None,
+                 duration_s: float | None = None, sim_local_port: int = 0, out=print):
+        self.params = params
+        self.sitl = sitl
+        self.scenario = scenario
+        self.reference = scenario.reference if scenario else None
+        self.duration_s = duration_s if duration_s is not None else (
+            scenario.duration_s if scenario else None)
+        self.lockstep = lockstep
+        self.out = out
+        self.core = FlightCore(params.vehicle, params.controller)
+        self.period_s = params.controller.period_s
+        self.omega_max = params.vehicle.omega_max
+        self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
+        sim = sim_endpoint or (sitl.sim.host, sitl.sim.port)
+        self.sim_address = sim
+        self.sim = MavlinkUdp((bind, sim_local_port), sim, sitl.system_id, sitl.component_id,
+                              name="sim")
+        ports = gcs_ports if gcs_ports is not None else [
+            (link.local_port, link.remote.host, link.remote.port) for link in sitl.gcs_links]
+        self.gcs = [MavlinkUdp((bind, local), (host, port), sitl.system_id, sitl.component_id,
+                               name=f"gcs:{local}") for local, host, port in ports]
+        self.sim_src = (sitl.sim_system_id, sitl.sim_component_id)
+        self.counters = SimLinkCounters()
+        self.period_error = Histogram()
+        self.compute = Histogram()
+        self.scheduler = DeadlineScheduler(self.period_s, sitl.spin_s)
+        self.telemetry = Telemetry({"heartbeat": sitl.heartbeat_hz, "attitude": sitl.attitude_hz,
+                                    "local_position": sitl.local_position_hz,
+                                    "stats": sitl.stats_hz})
+        self.log = CsvLog(log_path) if log_path else None
+        self.stats_path = stats_path
+        self.sample: hil.StateSample | None = None
+        self._prev_meas_usec: int | None = None
+        self._last_state_wall: float | None = None
+        self.link_ok = False
+        self.armed = False
+        self.finished = False
+        self.aborted: str | None = None
+        self.armed_cycles = 0
+        self._answered_usec: int | None = None
+        self._last_controls: bytes | None = None
+        self._last_refusal = -math.inf
+        self._hover = hover_speed(params.vehicle)
+        self._boot = time.monotonic()
+        self.running = True
+        self.gcs_commands = 0
+
+    # ------------------------------------------------------------ messages
+    def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A line on stdout and a STATUSTEXT on every GCS link."""
+        self.out(f"octo-autopilot: {text}", flush=True)
+        msg = mavlink.MAVLink_statustext_message(severity, text[:50].encode())
+        for link in self.gcs:
+            link.send(msg)
+
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
+
+    # --------------------------------------------------------- simulator link
+    def _accept(self, sample: hil.StateSample) -> bool:
+        if self.sample is not None and sample.time_usec <= self.sample.time_usec:
+            if sample.time_usec == self.sample.time_usec and self.lockstep:
+                return True        # a resend: answered again below
+            self.counters.dropped_stale += 1
+            return False
+        self.sample = sample
+        self.counters.states += 1
+        return True
+
+    def _state_from(self, data: bytes) -> hil.StateSample | None:
+        frames, msgs = self.sim.parse_datagram_fast(data, SIM_LINK_CODECS)
+        by_id = {}
+        for f in frames:
+            if (f.src_system, f.src_component) == self.sim_src:
+                by_id[f.msgid] = f.fields
+            else:
+                self.counters.foreign += 1
+        for msg in msgs:
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != self.sim_src:
+                self.counters.foreign += 1
+        if not by_id:
+            return None
+        sample = hil.decode_state_fields(by_id, self.home)
+        if sample is None:
+            self.counters.invalid += 1
+        return sample
+
+    def poll_simulator(self) -> bool:
+        """Drain the simulator link; True if a newer (or, in lockstep, repeated) state came."""
+        datagrams = self.sim.receive_datagrams()
+        got = False
+        for i in range(len(datagrams) - 1, -1, -1):
+            sample = self._state_from(datagrams[i][0])
+            if sample is None:
+                continue
+            if self._accept(sample):
+                got = True
+                for older, _ in datagrams[:i]:
+                    self.counters.superseded += 1
+                    self.counters.foreign += sum(
+                        src != self.sim_src for src in self.sim.account_unparsed(older))
+                break
+        if got:
+            self._last_state_wall = time.monotonic()
+            if not self.link_ok:
+                self.link_ok = True
+                self.say("simulator link up")
+        return got
+
+    def check_link(self) -> None:
+        timeout = self.sitl.link_timeout_s
+        if not self.link_ok or self._last_state_wall is None:
+            return
+        silent = time.monotonic() - self._last_state_wall
+        if silent > timeout:
+            self.link_ok = False
+            self.counters.link_losses += 1
+            if self.armed:
+                self.armed = False
+                self.aborted = f"simulator link lost for {silent:.2f} s"
+                self.say(f"simulator link lost: no state for {timeout:.2f} s; disarmed",
+                         mavlink.MAV_SEVERITY_CRITICAL)
+            else:
+                self.say(f"simulator link lost: no state for {timeout:.2f} s",
+                         mavlink.MAV_SEVERITY_WARNING)
+
+    # ---------------------------------------------------------------- arming
+    def arming_refusal(self) -> str | None:
+        """Why the vehicle may not arm now (None: it may)."""
+        if not self.link_ok or self.sample is None:
+            host, port = self.sim_address
+            return f"no state from the simulator at {host}:{port}"
+        if self.sample.omega is None:
+            return "the simulator reports no rotor speeds"
+        return None
+
+    def try_arm(self) -> bool:
+        reason = self.arming_refusal()
+        if reason is not None:
+            now = time.monotonic()
+            if now - self._last_refusal >= 1.0:
+                self._last_refusal = now
+                self.say(f"arming refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+            return False
+        s = self.sample
+        self.core.engage(s.state, previous_command=s.omega)
+        # the state at arming is the first measurement, one period after the last command
+        self._prev_meas_usec = s.time_usec - int(round(self.period_s * 1e6))
+        self.armed = True
+        self.armed_cycles = 0
+        self._arm_usec = s.time_usec
+        what = f"flying {self.scenario.name}" if self.scenario else "holding"
+        self.say(f"armed, {what}")
+        self._hold = Reference(s.state[0], s.state[1], s.state[2], s.state[5])
+        return True
+
+    # ----------------------------------------------------------------- control
+    def vehicle_time(self) -> float:
+        if self.lockstep:
+            return (self.sample.time_usec - self._arm_usec) * 1e-6
+        return self.armed_cycles * self.period_s
+
+    def reference_at(self, t: float) -> Reference:
+        return self.reference.at(t) if self.reference is not None else self._hold
+
+    def send_controls(self, omega_cmd, armed: bool) -> None:
+        t_usec = self.sample.time_usec if self.sample is not None else 0
+        data = hil.actuator_controls_frame(self.sim.writer, t_usec, omega_cmd, self.omega_max,
+                                           armed, self.lockstep)
+        self._last_controls = data
+        self._answered_usec = t_usec
+        self.sim.send_bytes(data)
+
+    def control_step(self, fresh: bool) -> None:
+        """Run the core once and send its commands."""
+        s = self.sample
+        t = self.vehicle_time()
+        if self.duration_s is not None and t >= self.duration_s - 1e-9:
+            self.finish()
+            return
+        meas_dt = None
+        if fresh and self._prev_meas_usec is not None and s.time_usec > self._prev_meas_usec:
+            meas_dt = (s.time_usec - self._prev_meas_usec) * 1e-6
+        omega_meas = s.omega if (fresh and meas_dt is not None) else None
+        if omega_meas is not None:
+            self._prev_meas_usec = s.time_usec
+        ref = self.reference_at(t)
+        out = self.core.step(s.state, omega_meas, ref, self.period_s, meas_dt)
+        self.send_controls(out.omega_cmd, True)
+        self.armed_cycles += 1
+        if self.log is not None:
+            omega = s.omega if s.omega is not None else (math.nan,) * 8
+            self.log.write((t, *s.state, *omega, *out.w_est, ref.x, ref.y, ref.z,
+                            *out.attitude_demand, *out.nu.tolist(), *out.omega_cmd,
+                            *(math.nan,) * 8, float(out.saturated),
+                            AUTHORITY_CODES[out.authority]))
+
+    def finish(self) -> None:
+        self.armed = False
+        self.finished = True
+        self.send_controls((0.0,) * 8, False)
+        self.say("scenario complete, disarmed")
+
+    # --------------------------------------------------------------- GCS side
+    def serve_gcs(self) -> None:
+        for link in self.gcs:
+            for msgs, _ in link.receive():
+                for msg in msgs:
+                    self._gcs_message(link, msg)
+
+    def _gcs_message(self, link: MavlinkUdp, msg) -> None:
+        mid = msg.get_msgId()
+        if mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
+            if msg.target_system in (0, self.sitl.system_id):
+                self.gcs_commands += 1
+                link.send(mavlink.MAVLink_command_ack_message(
+                    msg.command, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
+                    msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def send_telemetry(self) -> None:
+        now = time.monotonic()
+        tel = self.telemetry
+        msgs = []
+        if tel.is_due("heartbeat", now):
+            msgs.append(self._heartbeat())
+        s = self.sample
+        if s is not None and tel.is_due("attitude", now):
+            x = s.state
+            msgs.append(mavlink.MAVLink_attitude_message(self._boot_ms(), x[3], x[4], x[5],
+                                                         x[9], x[10], x[11]))
+        if s is not None and tel.is_due("local_position", now):
+            x = s.state
+            msgs.append(mavlink.MAVLink_local_position_ned_message(
+                self._boot_ms(), x[0], x[1], x[2], x[6], x[7], x[8]))
+        if tel.is_due("stats", now):
+            msgs.extend(self._stats_messages())
+        if msgs:
+            for link in self.gcs:
+                link.send(*msgs)
+
+    def _heartbeat(self):
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.armed and self.scenario is not None:
+            custom = px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_MISSION)
+        else:
+            custom = px4_custom_mode(PX4_MAIN_POSCTL)
+        if self.aborted or (self.armed and not self.link_ok):
+            status = mavlink.MAV_STATE_CRITICAL
+        else:
+            status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_OCTOROTOR,
+                                                 mavlink.MAV_AUTOPILOT_PX4, base, custom,
+                                                 status, 3)
+
+    def _stats_messages(self) -> list:
+        t = self._boot_ms()
+        values = {
+            "PERR_P99": self.period_error.percentile(99) or 0.0,
+            "PERR_MAX": self.period_error.max,
+            "COMP_P99": self.compute.percentile(99) or 0.0,
+            "MISSED": float(self.scheduler.missed),
+            "SIM_STALE": float(self.counters.dropped_stale),
+            "SIM_LOST": float(self.sim.counters.lost),
+        }
+        return [mavlink.MAVLink_named_value_float_message(t, name.encode(), float(v))
+                for name, v in values.items()]
+
+    # ------------------------------------------------------------------ loops
+    def cycle(self) -> None:
+        """One real-time cycle (after the wake)."""
+        fresh = self.poll_simulator()
+        self.check_link()
+        if not self.armed and self.scenario is not None and not self.finished \
+                and not self.aborted:
+            if self.try_arm():
+                fresh = True
+        if self.armed and self.sample is not None:
+            self.control_step(fresh)
+        else:
+            # disarmed: zero commands every cycle (this also tells the simulator where we are)
+            self.send_controls((0.0,) * 8, False)
+        self.serve_gcs()
+        self.send_telemetry()
+
+    def run_realtime(self) -> None:
+        sched = self.scheduler
+        sched.start(0.01)
+        clock = time.monotonic_ns
+        while self.running and not self.finished:
+            deadline, wake = sched.wait()
+            self.period_error.add((wake - deadline) * 1e-3)
+            self.cycle()
+            self.compute.add((clock() - wake) * 1e-3)
+
+    def lockstep_cycle(self) -> None:
+        """Serve one state (or a resend) from the simulator."""
+        t0 = time.monotonic_ns()
+        s_before = self.sample.time_usec if self.sample is not None else None
+        fresh = self.poll_simulator()
+        self.check_link()
+        if fresh:
+            s = self.sample
+            if s.time_usec == s_before and s.time_usec == self._answered_usec \
+                    and self._last_controls is not None:
+                self.counters.duplicates_answered += 1
+                self.sim.send_bytes(self._last_controls)
+            elif not self.armed and self.scenario is not None and not self.finished \
+                    and not self.aborted:
+                if self.try_arm():
+                    self.control_step(True)
+            elif self.armed:
+                self.control_step(True)
+            else:
+                self.send_controls((0.0,) * 8, False)
+            self.compute.add((time.monotonic_ns() - t0) * 1e-3)
+        self.serve_gcs()
+        self.send_telemetry()
+
+    def run_lockstep(self) -> None:
+        """Serve states as they come.  While the simulator answers within
+        ``lockstep_spin_s`` (flying flat out), poll for the next state instead of blocking."""
+        fds = [self.sim.fileno()] + [link.fileno() for link in self.gcs]
+        hello_due = 0.0
+        spin_s = self.sitl.lockstep_spin_s
+        quick = False
+        while self.running and not self.finished:
+            if self.sample is None and time.monotonic() >= hello_due:
+                # until the first state: disarmed controls tell the simulator where we are
+                self.send_controls((0.0,) * 8, False)
+                hello_due = time.monotonic() + self.sitl.lockstep_resend_s
+            t0 = time.monotonic()
+            poll_readable(fds, spin_s if quick else 0.0, 0.05)
+            quick = time.monotonic() - t0 < spin_s
+            self.lockstep_cycle()
+
+    def run(self) -> int:
+        def stop(signum, frame):
+            self.running = False
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+        mode = "lockstep" if self.lockstep else "real time"
+        host, port = self.sim_address
+        links = ", ".join(f"{link.local[1]}->{link.remote[0]}:{link.remote[1]}"
+                          for link in self.gcs)
+        self.out(f"octo-autopilot: {self.params.controller.rate_hz:g} Hz {mode}, simulator "
+                 f"{host}:{port} (from port {self.sim.local[1]}), GCS links {links or 'none'}",
+                 flush=True)
+        gc.collect()
+        gc.freeze()
+        try:
+            if self.lockstep:
+                self.run_lockstep()
+            else:
+                self.run_realtime()
+        finally:
+            if self.sample is not None:
+                self.send_controls((0.0,) * 8, False)
+            if self.log is not None:
+                self.log.close()
+            self.write_stats()
+        return 0
+
+    # ------------------------------------------------------------------ stats
+    def stats(self) -> dict:
+        return {
+            "mode": "lockstep" if self.lockstep else "realtime",
+            "loop_rate_hz": self.params.controller.rate_hz,
+            "cycles": self.scheduler.cycles if not self.lockstep else self.compute.count,
+            "armed_cycles": self.armed_cycles,
+            "period_error_us": self.period_error.summary() if not self.lockstep else None,
+            "compute_us": self.compute.summary(),
+            "missed_periods": self.scheduler.missed if not self.lockstep else None,
+            "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict()},
+            "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
+            "gcs_commands": self.gcs_commands,
+            "finished": self.finished,
+            "aborted": self.aborted,
+        }
+
+    def write_stats(self) -> None:
+        if self.stats_path:
+            Path(self.stats_path).write_text(json.dumps(self.stats(), indent=2) + "\n")

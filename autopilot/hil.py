@@ -1,0 +1,243 @@
+"""The simulator link's messages: one place for their conventions and scaling.
+
+Controller -> simulator, ``HIL_ACTUATOR_CONTROLS``:
+
+- ``controls[0..7]``: rotor-speed commands divided by the vehicle's
+  ``rotor_speed_max_rad_s`` (so 0..1; 1 = 600 rad/s); ``controls[8..15]`` = 0;
+- ``mode``: ``MAV_MODE_FLAG_SAFETY_ARMED`` when armed (the simulator spins the
+  rotors only then);
+- ``flags``: bit 0 (``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP``) in lockstep;
+- ``time_usec``: the simulation time of the state these controls answer.
+
+Simulator -> controller, one datagram per state holding, with the same ``time_usec``
+(simulation time):
+
+- ``HIL_STATE_QUATERNION``: attitude, body rates, position as lat/lon/alt around
+  the home of ``params/sitl.yaml``, NED velocity (cm/s), body specific force (mG);
+- ``ODOMETRY``: the same state at full single precision: local NED position and
+  velocity (``frame_id = child_frame_id = MAV_FRAME_LOCAL_NED``), attitude
+  quaternion, body rates.  The controller flies on this one when present, and on
+  ``HIL_STATE_QUATERNION`` alone otherwise;
+- ``ESC_TELEMETRY_1_TO_4`` and ``ESC_TELEMETRY_5_TO_8``: the measured rotor
+  speeds as ``rpm`` (integer rpm, 0.105 rad/s resolution), as ESCs report them.
+
+Pure functions: no sockets here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import mavlink_codec as codec
+
+N_ROTORS = 8
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+LOCKSTEP_FLAG = 1                      # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+EARTH_RADIUS_M = 6378137.0
+G_TO_MILLI_G = 1000.0 / 9.80665
+
+
+# ------------------------------------------------------------------ geodesy
+
+@dataclass(frozen=True)
+class Home:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+def ned_to_global(home: Home, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Local NED (m) around ``home`` to latitude, longitude (deg) and altitude AMSL (m);
+    an equirectangular projection, exact enough over the few km a SITL flight spans."""
+    lat = home.lat_deg + math.degrees(x / EARTH_RADIUS_M)
+    lon = home.lon_deg + math.degrees(y / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
+    return lat, lon, home.alt_m - z
+
+
+def global_to_ned(home: Home, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    x = math.radians(lat - home.lat_deg) * EARTH_RADIUS_M
+    y = math.radians(lon - home.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
+    return x, y, home.alt_m - alt
+
+
+# --------------------------------------------------------------- attitudes
+
+def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple:
+    """ZYX Euler angles to the body-to-NED quaternion (w, x, y, z)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def quaternion_to_euler(q) -> tuple[float, float, float]:
+    w, x, y, z = q
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return phi, theta, psi
+
+
+# ------------------------------------------------------------- controls
+
+@dataclass(frozen=True)
+class ActuatorCommand:
+    time_usec: int
+    omega_cmd: tuple          # rad/s
+    armed: bool
+    lockstep: bool
+
+
+def actuator_controls_fields(time_usec: int, omega_cmd, omega_max: float, armed: bool,
+                             lockstep: bool) -> dict:
+    controls = [min(max(w / omega_max, 0.0), 1.0) for w in omega_cmd] + [0.0] * (16 - N_ROTORS)
+    return {"time_usec": int(time_usec), "controls": controls,
+            "mode": ARMED_FLAG if armed else 0, "flags": LOCKSTEP_FLAG if lockstep else 0}
+
+
+def actuator_controls_message(time_usec: int, omega_cmd, omega_max: float, armed: bool,
+                              lockstep: bool):
+    """The same as a pymavlink message object (for pymavlink peers and tests)."""
+    return codec.HIL_ACTUATOR_CONTROLS.cls(
+        **actuator_controls_fields(time_usec, omega_cmd, omega_max, armed, lockstep))
+
+
+def actuator_controls_frame(writer: codec.Mavlink2Writer, time_usec: int, omega_cmd,
+                            omega_max: float, armed: bool, lockstep: bool) -> bytes:
+    return writer.frame(codec.HIL_ACTUATOR_CONTROLS, **actuator_controls_fields(
+        time_usec, omega_cmd, omega_max, armed, lockstep))
+
+
+def decode_actuator_fields(fields, omega_max: float) -> ActuatorCommand | None:
+    """The command in HIL_ACTUATOR_CONTROLS fields, or None if its values are unusable
+    (non-finite or outside 0..1)."""
+    controls = fields["controls"][:N_ROTORS]
+    if not all(0.0 <= c <= 1.0 for c in controls):        # also refuses NaN
+        return None
+    return ActuatorCommand(int(fields["time_usec"]), tuple(c * omega_max for c in controls),
+                           bool(fields["mode"] & ARMED_FLAG), bool(fields["flags"] & LOCKSTEP_FLAG))
+
+
+def decode_actuator_controls(msg, omega_max: float) -> ActuatorCommand | None:
+    """:func:`decode_actuator_fields` for a pymavlink message object."""
+    return decode_actuator_fields(msg.to_dict(), omega_max)
+
+
+# ---------------------------------------------------------------- state
+
+@dataclass(frozen=True)
+class StateSample:
+    """One simulator state as the controller sees it."""
+
+    time_usec: int
+    state: tuple              # [x y z phi theta psi vx vy vz p q r]
+    omega: tuple | None       # measured rotor speeds (rad/s), None if not reported
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    specific_force: tuple     # body FRD, m/s^2
+
+
+def state_fields(time_usec: int, state, omega_measured, specific_force_body, home: Home):
+    """The messages of one state datagram as (codec, fields) pairs (module docstring)."""
+    x, y, z, phi, theta, psi, vx, vy, vz, p, q, r = state
+    quat = euler_to_quaternion(phi, theta, psi)
+    lat, lon, alt = ned_to_global(home, x, y, z)
+    fx, fy, fz = specific_force_body
+
+    def cm_s(v):
+        return int(max(-32767, min(32767, round(v * 100.0))))
+
+    def milli_g(a):
+        return int(max(-32767, min(32767, round(a * G_TO_MILLI_G))))
+
+    t = int(time_usec)
+    hsq = {"time_usec": t, "attitude_quaternion": quat, "rollspeed": p, "pitchspeed": q,
+           "yawspeed": r, "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)),
+           "alt": int(round(alt * 1000.0)), "vx": cm_s(vx), "vy": cm_s(vy), "vz": cm_s(vz),
+           "ind_airspeed": 0, "true_airspeed": 0,
+           "xacc": milli_g(fx), "yacc": milli_g(fy), "zacc": milli_g(fz)}
+    cov = [math.nan] + [0.0] * 20
+    odo = {"time_usec": t, "frame_id": mavlink.MAV_FRAME_LOCAL_NED,
+           "child_frame_id": mavlink.MAV_FRAME_LOCAL_NED, "x": x, "y": y, "z": z, "q": quat,
+           "vx": vx, "vy": vy, "vz": vz, "rollspeed": p, "pitchspeed": q, "yawspeed": r,
+           "pose_covariance": cov, "velocity_covariance": cov, "reset_counter": 0,
+           "estimator_type": mavlink.MAV_ESTIMATOR_TYPE_NAIVE, "quality": 100}
+    rpm = [int(max(0, min(65535, round(w * RPM_PER_RAD_S)))) for w in omega_measured]
+    zeros = [0, 0, 0, 0]
+
+    def esc(speeds):
+        return {"temperature": zeros, "voltage": zeros, "current": zeros,
+                "totalcurrent": zeros, "rpm": speeds, "count": zeros}
+
+    return [(codec.HIL_STATE_QUATERNION, hsq), (codec.ODOMETRY, odo),
+            (codec.ESC_TELEMETRY_1_TO_4, esc(rpm[:4])), (codec.ESC_TELEMETRY_5_TO_8, esc(rpm[4:]))]
+
+
+def state_datagram(writer: codec.Mavlink2Writer, time_usec: int, state, omega_measured,
+                   specific_force_body, home: Home) -> bytes:
+    """One state datagram, framed by ``writer``."""
+    return b"".join(writer.frame(c, **f) for c, f in
+                    state_fields(time_usec, state, omega_measured, specific_force_body, home))
+
+
+def state_messages(time_usec: int, state, omega_measured, specific_force_body, home: Home):
+    """The same as pymavlink message objects (for pymavlink peers and tests)."""
+    return [c.cls(**f) for c, f in
+            state_fields(time_usec, state, omega_measured, specific_force_body, home)]
+
+
+def _finite(values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _unit(quat) -> bool:
+    return _finite(quat) and abs(math.sqrt(sum(v * v for v in quat)) - 1.0) <= 1e-3
+
+
+def decode_state(messages, home: Home) -> StateSample | None:
+    """:func:`decode_state_fields` for pymavlink message objects of one datagram."""
+    return decode_state_fields({m.get_msgId(): m.to_dict() for m in messages}, home)
+
+
+def decode_state_fields(by_id: dict, home: Home) -> StateSample | None:
+    """Assemble a :class:`StateSample` from one datagram's messages (fields by message id).
+
+    Needs a HIL_STATE_QUATERNION; an ODOMETRY with the same ``time_usec`` supplies the
+    precise local state.  Returns None when nothing usable is there (missing message,
+    non-finite values, a non-unit quaternion)."""
+    hsq = by_id.get(codec.HIL_STATE_QUATERNION.id)
+    if hsq is None:
+        return None
+    quat = tuple(hsq["attitude_quaternion"])
+    rates = (hsq["rollspeed"], hsq["pitchspeed"], hsq["yawspeed"])
+    if not _unit(quat) or not _finite(rates):
+        return None
+    lat, lon, alt = hsq["lat"] * 1e-7, hsq["lon"] * 1e-7, hsq["alt"] * 1e-3
+    odo = by_id.get(codec.ODOMETRY.id)
+    if odo is not None and odo["time_usec"] == hsq["time_usec"] \
+            and odo["frame_id"] == mavlink.MAV_FRAME_LOCAL_NED \
+            and _finite((odo["x"], odo["y"], odo["z"], odo["vx"], odo["vy"], odo["vz"])):
+        x, y, z, vx, vy, vz = odo["x"], odo["y"], odo["z"], odo["vx"], odo["vy"], odo["vz"]
+        if _unit(odo["q"]):
+            quat = tuple(odo["q"])
+        odo_rates = (odo["rollspeed"], odo["pitchspeed"], odo["yawspeed"])
+        if _finite(odo_rates):
+            rates = odo_rates
+    else:
+        x, y, z = global_to_ned(home, lat, lon, alt)
+        vx, vy, vz = hsq["vx"] * 0.01, hsq["vy"] * 0.01, hsq["vz"] * 0.01
+    phi, theta, psi = quaternion_to_euler(quat)
+    omega = None
+    esc1 = by_id.get(codec.ESC_TELEMETRY_1_TO_4.id)
+    esc2 = by_id.get(codec.ESC_TELEMETRY_5_TO_8.id)
+    if esc1 is not None and esc2 is not None:
+        omega = tuple(v / RPM_PER_RAD_S for v in (*esc1["rpm"], *esc2["rpm"]))
+    accel = (hsq["xacc"] / G_TO_MILLI_G, hsq["yacc"] / G_TO_MILLI_G, hsq["zacc"] / G_TO_MILLI_G)
+    return StateSample(int(hsq["time_usec"]), (x, y, z, phi, theta, psi, vx, vy, vz, *rates),
+                       omega, lat, lon, alt, accel)

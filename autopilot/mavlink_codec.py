@@ -1,0 +1,143 @@
+"""A lean MAVLink 2 framing codec for the simulator link's hot path.
+
+pymavlink builds a Python object per message with per-field work, which costs
+15-30 us a message; the simulator link moves five messages per control period
+in each direction.  This codec uses pymavlink's own message definitions (wire
+order, struct format, CRC_EXTRA) and ``fastcrc`` (a pymavlink dependency) to
+frame and unframe just those messages with one ``struct`` call each.  Frames it
+does not know, or signed frames, are left to pymavlink.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from fastcrc import crc16
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+STX_V2 = 0xFD
+HEADER = struct.Struct("<BBBBBBBHB")      # stx len incompat compat seq sys comp msgid(lo16, hi8)
+HEADER_LEN = 10
+CRC_LEN = 2
+SIGNATURE_LEN = 13
+_mcrf4xx = crc16.mcrf4xx
+
+
+class MessageCodec:
+    """Pack and unpack one message type's payload (MAVLink 2 truncation included)."""
+
+    def __init__(self, cls):
+        self.cls = cls
+        self.id = cls.id
+        self.name = cls.msgname
+        self.crc_extra = cls.crc_extra
+        self.struct = cls.unpacker
+        self.size = cls.unpacker.size
+        self.fields = list(zip(cls.ordered_fieldnames, cls.array_lengths))
+
+    def unpack(self, payload: bytes) -> dict:
+        if len(payload) < self.size:
+            payload = payload + bytes(self.size - len(payload))
+        values = self.struct.unpack(payload[: self.size])
+        out = {}
+        i = 0
+        for name, n in self.fields:
+            if n:
+                out[name] = values[i:i + n]
+                i += n
+            else:
+                out[name] = values[i]
+                i += 1
+        return out
+
+    def pack(self, **fields) -> bytes:
+        flat = []
+        for name, n in self.fields:
+            value = fields[name]
+            if n:
+                flat.extend(value)
+            else:
+                flat.append(value)
+        payload = self.struct.pack(*flat).rstrip(b"\0")
+        return payload or b"\0"
+
+
+class Frame:
+    """A decoded frame: the sender, its sequence number and the fields by name."""
+
+    __slots__ = ("msgid", "src_system", "src_component", "seq", "fields")
+
+    def __init__(self, msgid, src_system, src_component, seq, fields):
+        self.msgid = msgid
+        self.src_system = src_system
+        self.src_component = src_component
+        self.seq = seq
+        self.fields = fields
+
+
+class Mavlink2Writer:
+    """Frames payloads with this node's ids and a running sequence number."""
+
+    def __init__(self, system_id: int, component_id: int):
+        self.system_id = system_id
+        self.component_id = component_id
+        self.seq = 0
+
+    def frame(self, codec: MessageCodec, **fields) -> bytes:
+        payload = codec.pack(**fields)
+        header = HEADER.pack(STX_V2, len(payload), 0, 0, self.seq, self.system_id,
+                             self.component_id, codec.id & 0xFFFF, codec.id >> 16)
+        self.seq = (self.seq + 1) % 256
+        body = header[1:] + payload
+        crc = _mcrf4xx(bytes([codec.crc_extra]), _mcrf4xx(body))
+        return header + payload + struct.pack("<H", crc)
+
+
+def split_frames(data: bytes, codecs: dict) -> tuple[list[Frame], list[bytes], int]:
+    """Walk the frames of one datagram.
+
+    Returns (frames decoded here, raw frames left for pymavlink, count of bad bytes
+    runs).  A frame is decoded here when its id is in ``codecs``, it is unsigned and its
+    CRC matches; anything else that looks like a frame goes to the raw list.
+    """
+    frames: list[Frame] = []
+    raw: list[bytes] = []
+    bad = 0
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] != STX_V2:
+            # MAVLink 1 or garbage: let pymavlink judge the rest of the datagram
+            raw.append(data[i:])
+            break
+        if i + HEADER_LEN > n:
+            bad += 1
+            break
+        _, length, incompat, _, seq, sysid, compid, lo, hi = HEADER.unpack_from(data, i)
+        end = i + HEADER_LEN + length + CRC_LEN + (SIGNATURE_LEN if incompat & 1 else 0)
+        if end > n:
+            bad += 1
+            break
+        msgid = lo | (hi << 16)
+        codec = codecs.get(msgid)
+        if codec is None or incompat & 1:
+            raw.append(data[i:end])
+        else:
+            body_end = i + HEADER_LEN + length
+            crc = _mcrf4xx(bytes([codec.crc_extra]), _mcrf4xx(data[i + 1:body_end]))
+            if crc == data[body_end] | (data[body_end + 1] << 8):
+                frames.append(Frame(msgid, sysid, compid, seq,
+                                    codec.unpack(data[i + HEADER_LEN:body_end])))
+            else:
+                bad += 1
+        i = end
+    return frames, raw, bad
+
+
+#: The simulator link's messages.
+HIL_ACTUATOR_CONTROLS = MessageCodec(mavlink.MAVLink_hil_actuator_controls_message)
+HIL_STATE_QUATERNION = MessageCodec(mavlink.MAVLink_hil_state_quaternion_message)
+ODOMETRY = MessageCodec(mavlink.MAVLink_odometry_message)
+ESC_TELEMETRY_1_TO_4 = MessageCodec(mavlink.MAVLink_esc_telemetry_1_to_4_message)
+ESC_TELEMETRY_5_TO_8 = MessageCodec(mavlink.MAVLink_esc_telemetry_5_to_8_message)
+SIM_LINK_CODECS = {c.id: c for c in (HIL_ACTUATOR_CONTROLS, HIL_STATE_QUATERNION, ODOMETRY,
+                                     ESC_TELEMETRY_1_TO_4, ESC_TELEMETRY_5_TO_8)}

@@ -1,0 +1,187 @@
+"""A MAVLink 2 endpoint on a UDP socket: non-blocking, counted, never trusting its input.
+
+Each datagram is parsed on its own (a truncated frame cannot spill into the
+next); bytes that are not valid MAVLink are counted as garbage and dropped;
+sequence gaps per sender are counted as lost.  Used by the flight controller
+for its simulator and GCS links and by the simulator for its link.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mavlink_codec import Mavlink2Writer, split_frames
+
+MAX_DATAGRAM = 65535
+
+
+@dataclass
+class LinkCounters:
+    datagrams: int = 0
+    messages: int = 0
+    garbage: int = 0            # datagrams (or parts) that were not valid MAVLink
+    lost: int = 0               # sequence-number gaps, summed over senders
+    send_errors: int = 0
+    _last_seq: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"datagrams": self.datagrams, "messages": self.messages,
+                "garbage": self.garbage, "lost_by_sequence": self.lost,
+                "send_errors": self.send_errors}
+
+
+class MavlinkUdp:
+    """Bound to ``local`` (host, port); sends to ``remote`` (host, port), or — when
+    ``follow_sender`` — to whoever last sent a valid frame (as PX4's UDP links do)."""
+
+    def __init__(self, local: tuple[str, int], remote: tuple[str, int] | None,
+                 system_id: int, component_id: int, follow_sender: bool = False,
+                 name: str = "link"):
+        self.name = name
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(local)
+        self.sock.setblocking(False)
+        self.local = self.sock.getsockname()
+        self.remote = remote
+        self.follow_sender = follow_sender
+        self._out = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._out.robust_parsing = True
+        # the lean codec shares the sequence number space of this link
+        self.writer = Mavlink2Writer(system_id, component_id)
+        self._in = mavlink.MAVLink(None)
+        self._in.robust_parsing = True
+        self.counters = LinkCounters()
+
+    # ---------------------------------------------------------------- receive
+    def parse_datagram(self, data: bytes) -> list:
+        """The valid messages of one datagram.  A datagram with anything that is not a
+        valid frame counts once as garbage (never raised)."""
+        good, bad = self._parse(data)
+        self.counters.garbage += bad
+        return good
+
+    def _parse(self, data: bytes) -> tuple[list, bool]:
+        parser = self._in
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        parser.have_prefix_error = False
+        try:
+            found = parser.parse_buffer(data) or []
+        except Exception:
+            return [], True
+        good = []
+        bad = False
+        for msg in found:
+            if msg.get_type() == "BAD_DATA":
+                bad = True
+                continue
+            self._count_sequence((msg.get_srcSystem(), msg.get_srcComponent()), msg.get_seq())
+            good.append(msg)
+        if parser.buf_index < len(parser.buf) or (data and not found):
+            bad = True                 # a truncated frame, or bytes that made no frame
+        self.counters.messages += len(good)
+        return good, bad
+
+    def _count_sequence(self, key, seq) -> None:
+        c = self.counters
+        last = c._last_seq.get(key)
+        if last is not None:
+            gap = (seq - last - 1) % 256
+            if gap < 128:              # a larger "gap" is a duplicate or reordering
+                c.lost += gap
+                c._last_seq[key] = seq
+        else:
+            c._last_seq[key] = seq
+
+    def parse_datagram_fast(self, data: bytes, codecs: dict) -> tuple[list, list]:
+        """Like :meth:`parse_datagram`, but the frames of ``codecs`` are decoded by the lean
+        codec (:class:`autopilot.mavlink_codec.Frame`); returns (frames, pymavlink messages)."""
+        try:
+            frames, raw, bad = split_frames(data, codecs)
+        except Exception:
+            self.counters.garbage += 1
+            return [], []
+        for f in frames:
+            self._count_sequence((f.src_system, f.src_component), f.seq)
+        self.counters.messages += len(frames)
+        msgs, raw_bad = self._parse(b"".join(raw)) if raw else ([], False)
+        self.counters.garbage += bool(bad or raw_bad)
+        return frames, msgs
+
+    def receive_datagrams(self, max_datagrams: int = 256) -> list[tuple[bytes, tuple]]:
+        """Drain up to ``max_datagrams`` raw datagrams: a list of (bytes, sender address)."""
+        out = []
+        for _ in range(max_datagrams):
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:    # e.g. ICMP port unreachable reported on Linux
+                if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
+                    continue
+                raise
+            self.counters.datagrams += 1
+            out.append((data, addr))
+        return out
+
+    def receive(self, max_datagrams: int = 256) -> list[tuple[list, tuple]]:
+        """Drain and parse up to ``max_datagrams``: a list of (messages, sender address)."""
+        out = []
+        for data, addr in self.receive_datagrams(max_datagrams):
+            msgs = self.parse_datagram(data)
+            if msgs:
+                if self.follow_sender:
+                    self.remote = addr
+                out.append((msgs, addr))
+        return out
+
+    def account_unparsed(self, data: bytes) -> list[tuple[int, int]]:
+        """Bookkeeping for a datagram skipped unparsed (superseded by a newer one): walks the
+        MAVLink 2 frame headers without checking CRCs, counts sequence gaps, counts it as
+        garbage if it is not a whole number of frames, and returns the senders
+        (system, component) of its frames."""
+        senders = []
+        i, n = 0, len(data)
+        while i + 12 <= n and data[i] == 0xFD:
+            length, incompat, seq = data[i + 1], data[i + 2], data[i + 4]
+            key = (data[i + 5], data[i + 6])
+            self._count_sequence(key, seq)
+            senders.append(key)
+            i += 12 + length + (13 if incompat & 1 else 0)
+        if i != n:
+            self.counters.garbage += 1
+        return senders
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    # ------------------------------------------------------------------- send
+    def pack(self, msg) -> bytes:
+        self._out.seq = self.writer.seq
+        data = msg.pack(self._out)
+        self.writer.seq = (self.writer.seq + 1) % 256
+        return data
+
+    def send(self, *messages) -> None:
+        """Send messages in one datagram to the remote (if known)."""
+        if self.remote is None or not messages:
+            return
+        self.send_bytes(b"".join(self.pack(m) for m in messages))
+
+    def send_bytes(self, data: bytes, to: tuple | None = None) -> None:
+        target = to or self.remote
+        if target is None:
+            return
+        try:
+            self.sock.sendto(data, target)
+        except OSError:
+            self.counters.send_errors += 1
+
+    def close(self) -> None:
+        self.sock.close()

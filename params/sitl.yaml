@@ -1,0 +1,30 @@
+# The two-process SITL (SPEC §11): MAVLink links, identities, home, timeouts.
+# Addresses default to loopback; listening elsewhere is an explicit choice.
+vehicle:
+  system_id: 1
+  component_id: 1              # MAV_COMP_ID_AUTOPILOT1
+home:                          # the local NED origin on the globe (PX4 SITL's default home)
+  lat_deg: 47.397742
+  lon_deg: 8.545594
+  alt_m: 488.0
+sim_link:
+  address: 127.0.0.1           # the simulator listens here ...
+  port: 4560                   # ... on PX4's simulator port
+  system_id: 1
+  component_id: 25             # the simulator's component (MAV_COMP_ID_USER1)
+  state_rate_hz: 1000          # real time: the simulator sends the state every physics step
+  motor_timeout_s: 0.1         # no actuator command this long: the ESCs stop the motors
+  link_timeout_s: 0.5          # no state this long: the controller declares the link lost
+  lockstep_resend_s: 0.1       # lockstep: resend a state that got no controls back
+  lockstep_spin_s: 0.002       # lockstep at full speed: poll this long before blocking
+                               # (a blocked process takes ~100 us to wake; a step ~80 us)
+gcs_links:                     # PX4 SITL convention: vehicle port -> where the GCS listens
+  - {name: gcs, local_port: 18570, remote_host: 127.0.0.1, remote_port: 14550}
+  - {name: api, local_port: 14580, remote_host: 127.0.0.1, remote_port: 14540}
+telemetry_hz:                  # streams on every GCS link
+  heartbeat: 1.0
+  attitude: 50.0
+  local_position: 30.0
+  stats: 1.0                   # NAMED_VALUE_FLOAT loop statistics
+realtime:
+  spin_s: 0.0005               # sleep until this long before a deadline, then spin

@@ -1,0 +1,614 @@
+"""The plant simulator process: the octorotor plant behind a MAVLink UDP link.
+
+``octo-sim [run]`` flies :class:`sim_bridge.plant.OctorotorPlant` for a flight
+controller on the other end of a UDP socket, with the message conventions of
+:mod:`autopilot.hil` (``HIL_ACTUATOR_CONTROLS`` in; one datagram of
+``HIL_STATE_QUATERNION`` + ``ODOMETRY`` + ``ESC_TELEMETRY_1_TO_4`` +
+``ESC_TELEMETRY_5_TO_8`` out).  Every number comes from the parameter files:
+identities, home, rates and timeouts from ``params/sitl.yaml`` (``sitl.`` below),
+the control rate from ``controller.yaml``, the physics rate from the plant profile.
+
+Link
+    The simulator listens on ``sim_link.address:port`` (``--bind``, ``--port``) as
+    system ``sim_link.system_id``, component ``sim_link.component_id``.  The
+    controller's address is learned from the first valid ``HIL_ACTUATOR_CONTROLS``
+    of system ``vehicle.system_id``, component ``vehicle.component_id``; from then
+    on only that address is listened to.  Frames of other types, systems,
+    components or addresses are counted (``foreign``) and ignored; bytes that are
+    not MAVLink are counted by the link (``link.garbage``); controls with unusable
+    values (non-finite, outside 0..1) are counted (``invalid``); controls whose
+    lockstep flag does not match the simulator's mode are counted
+    (``mode_mismatch``, with one warning line).  Nothing received can stop the loop.
+    Once the controller is known it gets a HEARTBEAT (``MAV_TYPE_GENERIC``,
+    ``MAV_AUTOPILOT_INVALID``, ``MAV_STATE_ACTIVE``) at ``telemetry_hz.heartbeat``
+    of wall time.
+
+Plant and start
+    The plant starts at the scenario's initial position (else the origin) with
+    every rotor at the hover speed, seeded with ``--seed``, else the scenario's
+    seed, else ``plant.seed`` -- exactly as ``octo-sim offline``.  ``--twin`` flies
+    the scenario's fault-free twin (same seed, no faults).  Simulation
+    time is frozen at 0 until the first armed actuator command: the flight starts
+    when the vehicle arms.  Until then the t = 0 state is sent every
+    ``sitl.lockstep_resend_s`` so that the controller sees the link (both modes).
+
+Faults
+    The scenario's faults are applied to the plant at the start of the first
+    control period (lockstep) or physics step (real time) at or after their
+    time, one line printed per fault.
+
+State datagrams
+    ``time_usec`` is the simulation time in integer microseconds.  The measured
+    rotor speeds are drawn once per state (``plant.measured_rotor_speeds()``);
+    a resend repeats the very bytes of the state, so that in lockstep the noise
+    stream is that of the in-process runner.
+
+Lockstep (``--lockstep``)
+    The control period is ``1e6 / controller.rate_hz`` microseconds, which must be
+    a whole number (400 Hz: 2500 us).  The simulator holds the state at
+    ``t_k = k * period`` and flies exactly one period
+    (``plant.advance(omega_cmd, period)``, the faults due at ``t_k`` first) when it
+    receives lockstep controls with ``time_usec == t_k``; then it sends the state
+    at ``t_{k+1}``.  Disarmed controls fly the period with every command 0.
+    Controls for an older time are duplicates (``stale``): ignored, and when they
+    answer ``t_{k-1}`` the current state is sent again (the answer may have
+    crossed a resend).  Controls for a time not yet reached are counted
+    (``future``).  With no controls for ``sitl.lockstep_resend_s`` of wall time
+    the current state is sent again (``resends``).  ``--speedup X`` keeps
+    simulation time from running ahead of X times the wall time since the start;
+    ``max`` does not pace.  This is the sequence of ``octo-sim offline``: the same
+    plant, the same faults at the same periods, the same measurement draws.
+
+Real time (default)
+    Physics steps of ``1 / plant.rate_hz`` on absolute deadlines of the monotonic
+    clock from the start of the flight: step ``n`` is flown once ``(n + 1)`` step
+    periods of wall time have passed, so simulation time never runs ahead of the
+    wall clock and does not drift from it.  A late wake flies all the steps that
+    are due, at most ``sitl.motor_timeout_s`` worth of them; a longer backlog is
+    dropped and counted (``overruns``; the dropped steps in ``dropped_steps``).
+    Each step flies the newest actuator command received (by ``time_usec``; an
+    older one is ``stale``), every command 0 while disarmed, and every command 0
+    once no command has arrived for ``sitl.motor_timeout_s`` of wall time: the
+    ESCs stop the motors (one line printed, ``motor_timeouts`` counted, another
+    line when commands resume).  A state is sent every ``1 / sitl.state_rate_hz``
+    of simulation time (at most one per wake after a catch-up).  Between
+    deadlines the simulator sleeps; it never blocks on the socket.
+
+Stopping
+    SIGTERM or SIGINT stops the loop, as does reaching ``--duration`` of
+    simulation time (exit status 0); so does a plant state that cannot be
+    encoded any more, a diverged vehicle (exit status 1).  The counters are
+    written to ``--stats-json`` and one summary line is printed.
+
+Nothing in the loop grows with the flight: the counters are integers and the only
+cached datagram is the current state's.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import math
+import signal
+import socket
+import struct
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import hil
+from autopilot.config import Params, SitlParams
+from autopilot.mavlink_codec import HIL_ACTUATOR_CONTROLS
+from autopilot.mavlink_udp import MavlinkUdp
+from autopilot.scenario import Scenario
+from autopilot.timing import poll_readable
+from sim_bridge.offline import apply_fault
+from sim_bridge.plant import N_ROTORS, OctorotorPlant
+
+US_PER_S = 1_000_000
+NS_PER_S = 1_000_000_000
+#: A fault at ``t`` is due in the period starting at ``t_k`` when ``t <= t_k + this``
+#: (the in-process runner's comparison).
+FAULT_TIME_TOLERANCE_S = 1e-9
+ZERO_COMMAND = (0.0,) * N_ROTORS
+
+
+_CONTROLS_CODEC = {HIL_ACTUATOR_CONTROLS.id: HIL_ACTUATOR_CONTROLS}
+
+def lockstep_period_us(rate_hz: float) -> int:
+    """The control period in whole microseconds; ValueError if it is not whole."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+        raise ValueError(f"controller rate must be finite and > 0, got {rate_hz}")
+    period_us = round(US_PER_S / rate_hz)
+    if period_us < 1 or not math.isclose(period_us * rate_hz, US_PER_S, rel_tol=1e-12):
+        raise ValueError(f"the control period at {rate_hz:g} Hz is not a whole number of "
+                         f"microseconds ({US_PER_S / rate_hz:.6g} us)")
+    return period_us
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass
+class SimCounters:
+    physics_steps: int = 0      # plant advances (a lockstep control period is one)
+    sim_time_s: float = 0.0
+    states_sent: int = 0        # distinct states, each with its own measurement
+    resends: int = 0            # repeated transmissions of a state
+    stale: int = 0              # controls older than the newest (real time) or t_k (lockstep)
+    future: int = 0             # lockstep: controls for a time not yet reached
+    foreign: int = 0            # frames not from the controller or not actuator controls
+    invalid: int = 0            # actuator controls with unusable values
+    mode_mismatch: int = 0      # controls whose lockstep flag disagrees with the mode
+    overruns: int = 0           # real time: backlogs too long to catch up, dropped
+    dropped_steps: int = 0      # real time: physics steps dropped with them
+    motor_timeouts: int = 0     # real time: episodes without actuator commands
+    heartbeats_sent: int = 0
+    receive_errors: int = 0     # socket errors on receive (not the datagram's fault)
+    faults_applied: int = 0
+
+
+class Simulator:
+    """The simulator loop; :meth:`run` until stopped, or drive the small methods."""
+
+    def __init__(self, params: Params, sitl: SitlParams, *, scenario: Scenario | None = None,
+                 seed: int | None = None, bind: str | None = None, port: int | None = None,
+                 lockstep: bool = False, speedup: float | None = 1.0,
+                 duration_s: float | None = None, stats_json: str | Path | None = None,
+                 clock_ns=time.monotonic_ns, sleep=time.sleep, out=None):
+        self.params = params
+        self.sitl = sitl
+        self.scenario = scenario
+        self.lockstep = bool(lockstep)
+        self.speedup = speedup if self.lockstep else None
+        self.duration_us = None if duration_s is None else round(duration_s * US_PER_S)
+        self.stats_json = stats_json
+        self.clock = clock_ns
+        self.sleep = sleep
+        self._out = out or (lambda line: print(line, flush=True))
+
+        if seed is None:
+            seed = scenario.seed if scenario is not None else params.plant.seed
+        self.seed = seed
+        position = scenario.initial_position if scenario is not None else (0.0, 0.0, 0.0)
+        self.plant = OctorotorPlant(params.plant_vehicle, params.plant, seed,
+                                    initial_position=position)
+        self.omega_max = float(params.vehicle.omega_max)
+        self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
+        self.pending_faults = list(scenario.faults) if scenario is not None else []
+
+        # timing, all from the parameters
+        self.rate_hz = float(params.plant.rate_hz)
+        self.physics_dt = 1.0 / self.rate_hz
+        if self.lockstep:
+            self.period_us = lockstep_period_us(params.controller.rate_hz)
+            self.period_s = params.controller.period_s
+        else:
+            self.period_us = None
+            self.period_s = None
+        self.resend_ns = round(sitl.lockstep_resend_s * NS_PER_S)
+        self.heartbeat_ns = round(NS_PER_S / sitl.heartbeat_hz)
+        self.motor_timeout_ns = round(sitl.motor_timeout_s * NS_PER_S)
+        self.state_period_us = US_PER_S / sitl.state_rate_hz
+        self.max_catchup = max(1, math.ceil(sitl.motor_timeout_s * self.rate_hz - 1e-9))
+
+        self.link = MavlinkUdp((bind if bind is not None else sitl.sim.host,
+                                sitl.sim.port if port is None else port),
+                               None, sitl.sim_system_id, sitl.sim_component_id, name="sim")
+        self.counters = SimCounters()
+
+        # flight state
+        self.stopped = False
+        self.exit_code = 0
+        self.controller: tuple | None = None
+        self.started = False
+        self.start_ns: int | None = None
+        self.steps = 0                       # plant advances since the start
+        self.time_usec = 0                   # simulation time of the state held
+        self.state_bytes: bytes | None = None
+        self.last_send_ns: int | None = None
+        self.next_heartbeat_ns: int | None = None
+        self.command: hil.ActuatorCommand | None = None     # real time: newest received
+        self.last_command_ns: int | None = None
+        self.timed_out = False
+        self.next_state_index = 1            # real time: next state at index * state period
+        self.base_ns: int | None = None      # real time: deadline origin
+        self.steps_since_base = 0
+        self._mismatch_warned = False
+        self._wall0_ns = self.clock()
+        self._wake_r: socket.socket | None = None
+        self._wake_w: socket.socket | None = None
+
+    # ------------------------------------------------------------- helpers
+    def say(self, line: str) -> None:
+        self._out(line)
+
+    @staticmethod
+    def warn(line: str) -> None:
+        print(f"warning: {line}", file=sys.stderr, flush=True)
+
+    @property
+    def address(self) -> tuple:
+        return self.link.local
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.time_usec / US_PER_S
+
+    def _period_start_s(self) -> float:
+        """Simulation time at the start of the next plant advance, as the in-process
+        runner computes it (``k * period``)."""
+        return self.steps * (self.period_s if self.lockstep else self.physics_dt)
+
+    def apply_due_faults(self, t: float) -> None:
+        while self.pending_faults and self.pending_faults[0].t <= t + FAULT_TIME_TOLERANCE_S:
+            fault = self.pending_faults.pop(0)
+            apply_fault(self.plant, fault)
+            self.counters.faults_applied += 1
+            what = (f"effectiveness {fault.effectiveness:g}" if fault.kind == "effectiveness"
+                    else fault.kind)
+            self.say(f"fault t={t:.3f} s: rotor {fault.rotor} {what}")
+
+    def stop(self, code: int = 0) -> None:
+        self.stopped = True
+        self.exit_code = max(self.exit_code, code)
+
+    # ---------------------------------------------------------------- send
+    def send_state(self, now_ns: int | None = None) -> None:
+        """Measure, encode and send the state held (``time_usec``); cache its bytes."""
+        plant = self.plant
+        measured = plant.measured_rotor_speeds()
+        try:
+            data = hil.state_datagram(self.link.writer, self.time_usec, plant.state, measured,
+                                      plant.specific_force_body(), self.home)
+        except (ValueError, OverflowError, struct.error) as exc:
+            print(f"error: the plant state at t={self.sim_time_s:.3f} s cannot be encoded "
+                  f"({exc}): the vehicle has diverged", file=sys.stderr, flush=True)
+            self.stop(1)
+            return
+        self.state_bytes = data
+        self.counters.states_sent += 1
+        self.link.send_bytes(data)
+        self.last_send_ns = self.clock() if now_ns is None else now_ns
+
+    def resend_state(self, now_ns: int | None = None) -> None:
+        """Send the cached bytes of the state held again (no new measurement)."""
+        if self.state_bytes is None:
+            self.send_state(now_ns)
+            return
+        self.counters.resends += 1
+        self.link.send_bytes(self.state_bytes)
+        self.last_send_ns = self.clock() if now_ns is None else now_ns
+
+    def send_heartbeat(self, now_ns: int) -> None:
+        hb = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink.MAV_STATE_ACTIVE, 3)
+        self.link.send(hb)
+        self.counters.heartbeats_sent += 1
+        self.next_heartbeat_ns = now_ns + self.heartbeat_ns
+
+    def service_timers(self, now_ns: int) -> None:
+        """Heartbeat, and the resend of a state nobody answered (lockstep, or before the
+        start in either mode)."""
+        if self.controller is None:
+            return
+        if self.next_heartbeat_ns is not None and now_ns >= self.next_heartbeat_ns:
+            self.send_heartbeat(now_ns)
+        if (self.lockstep or not self.started) and self.last_send_ns is not None \
+                and now_ns - self.last_send_ns >= self.resend_ns:
+            self.resend_state(now_ns)
+
+    # ------------------------------------------------------------- receive
+    def handle_datagrams(self, now_ns: int | None = None) -> int:
+        """Drain the socket and act on every message; returns the datagrams read."""
+        try:
+            datagrams = self.link.receive_datagrams()
+        except OSError:
+            self.counters.receive_errors += 1
+            return 0
+        for data, addr in datagrams:
+            frames, msgs = self.link.parse_datagram_fast(data, _CONTROLS_CODEC)
+            received = [(f.msgid, f.src_system, f.src_component, f.fields) for f in frames]
+            received += [(m.get_msgId(), m.get_srcSystem(), m.get_srcComponent(), m)
+                         for m in msgs]
+            for msgid, src_system, src_component, fields in received:
+                if self.stopped:
+                    return len(datagrams)
+                self.handle_message(msgid, src_system, src_component, fields, addr,
+                                    self.clock() if now_ns is None else now_ns)
+        return len(datagrams)
+
+    def handle_message(self, msgid: int, src_system: int, src_component: int, fields,
+                       addr: tuple, now_ns: int) -> None:
+        """Act on one message: ``fields`` is a mapping of the lean codec or a pymavlink
+        message object."""
+        c = self.counters
+        sitl = self.sitl
+        if msgid != mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS \
+                or src_system != sitl.system_id \
+                or src_component != sitl.component_id \
+                or (self.controller is not None and addr != self.controller):
+            c.foreign += 1
+            return
+        try:
+            if isinstance(fields, dict):
+                cmd = hil.decode_actuator_fields(fields, self.omega_max)
+            else:
+                cmd = hil.decode_actuator_controls(fields, self.omega_max)
+        except Exception:       # a hostile frame must never stop the loop
+            cmd = None
+        if cmd is None:
+            c.invalid += 1
+            return
+        if self.controller is None:
+            self.connect(addr, now_ns)
+        if cmd.lockstep != self.lockstep:
+            c.mode_mismatch += 1
+            if not self._mismatch_warned:
+                self._mismatch_warned = True
+                self.warn("actuator controls " + (
+                    "without the lockstep flag; the simulator runs in lockstep"
+                    if self.lockstep else
+                    "carry the lockstep flag; the simulator runs in real time (--lockstep)")
+                    + ": ignored")
+            return
+        if self.lockstep:
+            self.command_lockstep(cmd, now_ns)
+        else:
+            self.command_realtime(cmd, now_ns)
+
+    def connect(self, addr: tuple, now_ns: int) -> None:
+        self.controller = addr
+        self.link.remote = addr
+        self.say(f"controller connected from {addr[0]}:{addr[1]}")
+        self.send_heartbeat(now_ns)
+        self.resend_state(now_ns)           # the t = 0 state, measured now if not yet
+
+    def start(self, now_ns: int) -> None:
+        """The vehicle armed: simulation time runs from here."""
+        self.started = True
+        self.start_ns = now_ns
+        self.base_ns = now_ns
+        self.steps_since_base = 0
+        self.say("armed: the flight starts")
+
+    # ------------------------------------------------------------ lockstep
+    def command_lockstep(self, cmd: hil.ActuatorCommand, now_ns: int) -> None:
+        if cmd.time_usec == self.time_usec:
+            if not self.started:
+                if not cmd.armed:
+                    return                  # on the ground, waiting to arm
+                self.start(now_ns)
+            self.step_lockstep(cmd)
+        elif cmd.time_usec < self.time_usec:
+            self.counters.stale += 1
+            if cmd.time_usec == self.time_usec - self.period_us:
+                self.resend_state(now_ns)
+        else:
+            self.counters.future += 1
+
+    def step_lockstep(self, cmd: hil.ActuatorCommand) -> None:
+        """Fly one control period with ``cmd`` and send the state at its end."""
+        next_us = self.time_usec + self.period_us
+        if self.speedup is not None:
+            due_ns = self.start_ns + round(next_us * 1000 / self.speedup)
+            wait_ns = due_ns - self.clock()
+            if wait_ns > 0:
+                self.sleep(wait_ns / NS_PER_S)
+        self.apply_due_faults(self._period_start_s())
+        self.plant.advance(cmd.omega_cmd if cmd.armed else ZERO_COMMAND, self.period_s)
+        self.steps += 1
+        self.counters.physics_steps += 1
+        self.time_usec = self.steps * self.period_us
+        self.send_state()
+        if self.duration_us is not None and self.time_usec >= self.duration_us:
+            self.stop(0)
+
+    # ----------------------------------------------------------- real time
+    def command_realtime(self, cmd: hil.ActuatorCommand, now_ns: int) -> None:
+        if self.command is not None and cmd.time_usec < self.command.time_usec:
+            self.counters.stale += 1
+            return
+        self.command = cmd
+        self.last_command_ns = now_ns
+        if self.timed_out:
+            self.timed_out = False
+            self.say("actuator commands resumed")
+        if not self.started and cmd.armed:
+            self.start(now_ns)
+
+    def realtime_command(self, now_ns: int) -> tuple:
+        """The rotor commands the ESCs apply now."""
+        if self.command is None:
+            return ZERO_COMMAND
+        if now_ns - self.last_command_ns >= self.motor_timeout_ns:
+            if not self.timed_out:
+                self.timed_out = True
+                self.counters.motor_timeouts += 1
+                self.say(f"motor timeout: no actuator commands for "
+                         f"{self.sitl.motor_timeout_s:.2f} s, motors stopped")
+            return ZERO_COMMAND
+        return self.command.omega_cmd if self.command.armed else ZERO_COMMAND
+
+    def step_realtime(self, now_ns: int) -> int:
+        """Fly the physics steps due by ``now_ns`` and send the state if one is due;
+        returns the steps flown."""
+        if not self.started:
+            return 0
+        target = (now_ns - self.base_ns) * self.rate_hz // NS_PER_S
+        due = int(target) - self.steps_since_base
+        if due <= 0:
+            return 0
+        rebase = due > self.max_catchup
+        if rebase:
+            self.counters.overruns += 1
+            self.counters.dropped_steps += due - self.max_catchup
+            due = self.max_catchup
+        if self.duration_us is not None:      # no step beyond the end of the run
+            due = min(due, math.ceil(self.duration_us * self.rate_hz / US_PER_S - 1e-9)
+                      - self.steps)
+        omega = self.realtime_command(now_ns)
+        for _ in range(due):
+            self.apply_due_faults(self._period_start_s())
+            self.plant.advance(omega, self.physics_dt)
+            self.steps += 1
+        self.counters.physics_steps += due
+        self.steps_since_base += due
+        if rebase:
+            self.base_ns = now_ns
+            self.steps_since_base = 0
+        self.time_usec = round(self.steps * US_PER_S / self.rate_hz)
+        if self.time_usec >= round(self.next_state_index * self.state_period_us):
+            self.send_state(now_ns)
+            self.next_state_index = math.floor(self.time_usec / self.state_period_us + 1e-9) + 1
+        if self.duration_us is not None and self.time_usec >= self.duration_us:
+            self.stop(0)
+        return due
+
+    def next_deadline_ns(self) -> int:
+        """Real time: when the next physics step falls due."""
+        return self.base_ns + math.ceil((self.steps_since_base + 1) * NS_PER_S / self.rate_hz)
+
+    # ---------------------------------------------------------------- loop
+    def _wait(self, until_ns: int, now_ns: int) -> None:
+        """Wait until ``until_ns`` or, unless flying in real time, a datagram (or signal)."""
+        timeout = max(0.0, (until_ns - now_ns) / NS_PER_S)
+        if self.started and not self.lockstep:
+            if timeout > 0.0:
+                self.sleep(timeout)
+            return
+        fds = [self.link.fileno()]
+        if self._wake_r is not None:
+            fds.append(self._wake_r.fileno())
+        # flat-out lockstep: poll for the controls a little before blocking
+        spin = self.sitl.lockstep_spin_s if (self.lockstep and self.started
+                                             and self.speedup is None) else 0.0
+        try:
+            ready = poll_readable(fds, min(spin, timeout), timeout)
+        except (OSError, ValueError):
+            return
+        if self._wake_r is not None and self._wake_r.fileno() in ready:
+            try:
+                self._wake_r.recv(4096)
+            except OSError:
+                pass
+
+    def run_once(self) -> None:
+        """One pass of the loop: read, fly what is due, service timers, wait."""
+        now = self.clock()
+        self.handle_datagrams(now)
+        if self.stopped:
+            return
+        if not self.lockstep:
+            self.step_realtime(now)
+            if self.stopped:
+                return
+        now = self.clock()
+        self.service_timers(now)
+        wake = now + self.resend_ns
+        if self.controller is not None:
+            wake = min(wake, self.next_heartbeat_ns)
+            if self.last_send_ns is not None and (self.lockstep or not self.started):
+                wake = min(wake, self.last_send_ns + self.resend_ns)
+        if self.started and not self.lockstep:
+            wake = min(wake, self.next_deadline_ns())
+        self._wait(wake, now)
+
+    def _install_signals(self) -> list:
+        previous = []
+        try:
+            self._wake_r, self._wake_w = socket.socketpair()
+            self._wake_r.setblocking(False)
+            self._wake_w.setblocking(False)
+            old_fd = signal.set_wakeup_fd(self._wake_w.fileno(), warn_on_full_buffer=False)
+            previous.append(("fd", old_fd))
+        except (ValueError, OSError):         # not the main thread
+            self._close_wake()
+            return previous
+
+        def on_signal(signum, frame):
+            self.stop(0)
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            previous.append((sig, signal.signal(sig, on_signal)))
+        return previous
+
+    def _restore_signals(self, previous: list) -> None:
+        for what, old in previous:
+            if what == "fd":
+                signal.set_wakeup_fd(old)
+            else:
+                signal.signal(what, old)
+        self._close_wake()
+
+    def _close_wake(self) -> None:
+        for s in (self._wake_r, self._wake_w):
+            if s is not None:
+                s.close()
+        self._wake_r = self._wake_w = None
+
+    def startup_line(self) -> str:
+        host, port = self.address[:2]
+        mode = "lockstep" if self.lockstep else "real time"
+        name = self.scenario.name if self.scenario is not None else "none"
+        line = (f"octo-sim: listening on {host}:{port} ({mode}), plant {self.rate_hz:g} Hz, "
+                f"profile {self.params.profile.name}, scenario {name}, seed {self.seed}")
+        if self.lockstep:
+            line += ", speedup " + ("max" if self.speedup is None else f"{self.speedup:g}")
+        return line
+
+    def run(self, install_signals: bool = True) -> int:
+        """Run until stopped (signal, ``--duration``, a diverged plant); returns the exit code."""
+        previous = self._install_signals() if install_signals else []
+        self._wall0_ns = self.clock()
+        self.say(self.startup_line())
+        try:
+            while not self.stopped:
+                self.run_once()
+        finally:
+            self._restore_signals(previous)
+            self.finish()
+        return self.exit_code
+
+    # --------------------------------------------------------------- stats
+    def stats(self) -> dict:
+        c = self.counters
+        c.sim_time_s = self.sim_time_s
+        out = {"mode": "lockstep" if self.lockstep else "real time"}
+        out |= {k: v for k, v in asdict(c).items()}
+        out["wall_s"] = round((self.clock() - self._wall0_ns) / NS_PER_S, 3)
+        out["controller"] = (f"{self.controller[0]}:{self.controller[1]}"
+                             if self.controller is not None else None)
+        out["link"] = self.link.counters.as_dict()
+        return out
+
+    def summary_line(self, stats: dict) -> str:
+        link = stats["link"]
+        return (f"octo-sim: stopped at t={stats['sim_time_s']:.3f} s: "
+                f"{stats['physics_steps']} steps, {stats['states_sent']} states sent "
+                f"({stats['resends']} resends), stale {stats['stale']}, "
+                f"foreign {stats['foreign']}, invalid {stats['invalid']}, "
+                f"garbage {link['garbage']}, overruns {stats['overruns']}, "
+                f"motor timeouts {stats['motor_timeouts']}, wall {stats['wall_s']:.1f} s")
+
+    def finish(self) -> None:
+        stats = self.stats()
+        if self.stats_json:
+            try:
+                Path(self.stats_json).write_text(json.dumps(stats, indent=2) + "\n",
+                                                 encoding="utf-8")
+            except OSError as exc:
+                print(f"error: --stats-json: {exc}", file=sys.stderr, flush=True)
+                self.exit_code = max(self.exit_code, 1)
+        self.say(self.summary_line(stats))
+        self.link.close()
