@@ -31,7 +31,10 @@ from __future__ import annotations
 import gc
 import json
 import math
+import queue
 import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,22 +77,52 @@ class SimLinkCounters:
 
 
 class CsvLog:
-    """Streams one row per control step to disk; flushed about once a second."""
+    """Streams one row per control step to disk without ever blocking the loop.
 
-    def __init__(self, path: str | Path):
+    Rows are formatted in the loop (cheap) and handed over about once a second, as
+    one chunk, to a writer thread that does nothing but write and flush (the system
+    call releases the GIL).  If the disk falls behind by more than ``max_chunks``
+    seconds, chunks are dropped and counted rather than stalling the loop.
+    """
+
+    def __init__(self, path: str | Path, chunk_rows: int = 400, max_chunks: int = 64):
         self.path = Path(path)
-        self.fh = open(self.path, "w", encoding="utf-8", buffering=1 << 16)
+        self.fh = open(self.path, "w", encoding="utf-8")
         self.fh.write(",".join(COLUMNS) + "\n")
-        self._last_flush = time.monotonic()
+        self.fh.flush()
+        self.chunk_rows = chunk_rows
+        self._rows: list[str] = []
+        self._queue: queue.Queue = queue.Queue(maxsize=max_chunks)
+        self.dropped_rows = 0
+        self._thread = threading.Thread(target=self._write_chunks, name="csv-log", daemon=True)
+        self._thread.start()
+
+    def _write_chunks(self) -> None:
+        while True:
+            chunk = self._queue.get()
+            if chunk is None:
+                break
+            self.fh.write(chunk)
+            self.fh.flush()
 
     def write(self, row) -> None:
-        self.fh.write(",".join(f"{v:.10g}" for v in row) + "\n")
-        now = time.monotonic()
-        if now - self._last_flush >= 1.0:
-            self.fh.flush()
-            self._last_flush = now
+        self._rows.append(",".join(f"{v:.10g}" for v in row))
+        if len(self._rows) >= self.chunk_rows:
+            self._hand_over()
+
+    def _hand_over(self) -> None:
+        if not self._rows:
+            return
+        try:
+            self._queue.put_nowait("\n".join(self._rows) + "\n")
+        except queue.Full:
+            self.dropped_rows += len(self._rows)
+        self._rows = []
 
     def close(self) -> None:
+        self._hand_over()
+        self._queue.put(None)
+        self._thread.join()
         self.fh.close()
 
 
@@ -204,20 +237,28 @@ class FlightController:
         return sample
 
     def poll_simulator(self) -> bool:
-        """Drain the simulator link; True if a newer (or, in lockstep, repeated) state came."""
+        """Drain the simulator link; True if a newer (or, in lockstep, repeated) state came.
+
+        Lockstep parses every datagram in order.  Real time parses only the newest one:
+        the ones it supersedes are accounted for from their frame headers (sequence gaps,
+        senders, whole frames) but not decoded; if the newest is not a usable state, this
+        cycle has no new state (the next one brings a fresher one)."""
         datagrams = self.sim.receive_datagrams()
+        if not datagrams:
+            return False
+        if self.lockstep:
+            chosen = datagrams
+        else:
+            for older, _ in datagrams[:-1]:
+                self.counters.superseded += 1
+                self.counters.foreign += sum(
+                    src != self.sim_src for src in self.sim.account_unparsed(older))
+            chosen = datagrams[-1:]
         got = False
-        for i in range(len(datagrams) - 1, -1, -1):
-            sample = self._state_from(datagrams[i][0])
-            if sample is None:
-                continue
-            if self._accept(sample):
+        for data, _ in chosen:
+            sample = self._state_from(data)
+            if sample is not None and self._accept(sample):
                 got = True
-                for older, _ in datagrams[:i]:
-                    self.counters.superseded += 1
-                    self.counters.foreign += sum(
-                        src != self.sim_src for src in self.sim.account_unparsed(older))
-                break
         if got:
             self._last_state_wall = time.monotonic()
             if not self.link_ok:
@@ -467,6 +508,8 @@ class FlightController:
                  flush=True)
         gc.collect()
         gc.freeze()
+        # another thread (the log writer) must hand the GIL back quickly
+        sys.setswitchinterval(0.0002)
         try:
             if self.lockstep:
                 self.run_lockstep()
@@ -493,6 +536,7 @@ class FlightController:
             "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict()},
             "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
             "gcs_commands": self.gcs_commands,
+            "log_rows_dropped": self.log.dropped_rows if self.log is not None else 0,
             "finished": self.finished,
             "aborted": self.aborted,
         }

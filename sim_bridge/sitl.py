@@ -106,6 +106,21 @@ def flight_from_log(path: Path, scenario: Scenario, seed: int) -> Flight:
     return Flight(scenario, seed, log, final, len(log["t"]))
 
 
+def pin_cpus(controller_pid: int, simulator_pid: int) -> None:
+    """Give the flight controller a CPU of its own (the last one allowed) and the simulator
+    and this supervisor the others, so that nothing preempts the controller's loop;
+    nothing on one CPU."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return
+    try:
+        os.sched_setaffinity(controller_pid, {cpus[-1]})
+        os.sched_setaffinity(simulator_pid, set(cpus[:-1]))
+        os.sched_setaffinity(0, set(cpus[:-1]))
+    except OSError:
+        pass          # a process already gone is reported by the supervision loop
+
+
 class Sitl:
     def __init__(self, args):
         self.args = args
@@ -163,6 +178,8 @@ class Sitl:
         time.sleep(0.2)
         fc = Child("fc", self.autopilot_argv(twin, log, stats), quiet)
         self.children.append(fc)
+        if self.args.pin:
+            pin_cpus(fc.proc.pid, sim.proc.pid)
         try:
             while True:
                 if self.stopping:
@@ -265,6 +282,8 @@ def main(argv=None) -> int:
                     help="lockstep pace: a factor of real time, or 'max'")
     ap.add_argument("--twin", action=argparse.BooleanOptionalAction, default=None,
                     help="also fly the fault-free twin (default: in lockstep only)")
+    ap.add_argument("--pin", action=argparse.BooleanOptionalAction, default=True,
+                    help="pin the controller and the simulator to separate CPUs (default)")
     ap.add_argument("--port-offset", type=int, default=0, metavar="N",
                     help="add N to every UDP port (several SITLs side by side)")
     ap.add_argument("--json", metavar="OUT", help="metrics JSON here ('-' = stdout, default)")
