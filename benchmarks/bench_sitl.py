@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import socket
 import statistics
 import subprocess
@@ -43,7 +44,7 @@ def free_offset() -> int:
     raise SystemExit("no free block of UDP ports")
 
 
-def sitl(*args: str) -> tuple[dict, float]:
+def sitl(*args: str) -> tuple[dict, float, str]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "m.json"
         t0 = time.perf_counter()
@@ -53,13 +54,13 @@ def sitl(*args: str) -> tuple[dict, float]:
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             raise SystemExit(proc.stdout[-2000:] + proc.stderr[-2000:])
-        return json.loads(out.read_text()), wall
+        return json.loads(out.read_text()), wall, proc.stdout
 
 
 def realtime(_args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
-        metrics, wall = sitl("--scenario", "paper/fault_free", "--stats-json", str(stats))
+        metrics, wall, _ = sitl("--scenario", "paper/fault_free", "--stats-json", str(stats))
         timing = json.loads(stats.read_text())
     return {
         "flight": "paper/fault_free, real time, 400 Hz controller, 1 kHz plant",
@@ -74,16 +75,25 @@ def realtime(_args) -> dict:
 
 
 def lockstep(args) -> dict:
-    walls = []
+    walls, flights = [], []
     for _ in range(args.repeat):
-        metrics, wall = sitl("--scenario", "paper/r2468", "--lockstep", "--speedup", "max",
-                             "--no-twin")
+        metrics, wall, out = sitl("--scenario", "paper/r2468", "--lockstep", "--speedup", "max",
+                                  "--no-twin")
         walls.append(wall)
+        # the simulator's own summary: wall time from its start to its stop
+        found = re.findall(r"octo-sim: stopped at .* wall ([0-9.]+) s", out)
+        if found:
+            flights.append(float(found[-1]))
     median = statistics.median(walls)
-    return {"flight": "paper/r2468, lockstep, speedup max (95 s of flight)",
-            "wall_s": [round(w, 2) for w in walls], "wall_s_median": round(median, 2),
-            "rtf_median": round(95.0 / median, 1), "lost": metrics["lost"],
-            "note": "wall time of the whole octo-sitl command, process start included"}
+    report = {"flight": "paper/r2468, lockstep, speedup max (95 s of flight)",
+              "command_wall_s": [round(w, 2) for w in walls],
+              "command_wall_s_median": round(median, 2),
+              "command_rtf_median": round(95.0 / median, 1), "lost": metrics["lost"]}
+    if flights:
+        fm = statistics.median(flights)
+        report |= {"simulator_wall_s": flights, "simulator_wall_s_median": fm,
+                   "flight_rtf_median": round(95.0 / fm, 1)}
+    return report
 
 
 def rss_kb(pid: int) -> int | None:
