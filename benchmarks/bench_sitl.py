@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -26,22 +25,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from autopilot.config import load_sitl
+from sim_bridge.sitl import free_port_offset
+
 
 def free_offset() -> int:
-    for off in range(2000, 9000, 37):
-        socks = []
-        try:
-            for base in (4560, 18570, 14550, 14580, 14540):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + off))
-            return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise SystemExit("no free block of UDP ports")
+    return free_port_offset(load_sitl(), start=2000)
 
 
 def sitl(*args: str) -> tuple[dict, float, str]:

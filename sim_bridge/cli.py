@@ -14,12 +14,20 @@ metrics JSON.
 from __future__ import annotations
 
 import argparse
-import ipaddress
-import math
 import sys
 import time
 
-from autopilot.cli.common import guarded, write_json
+from autopilot.cli.common import (
+    OneLineParser,
+    guarded,
+    host_arg,
+    is_loopback,
+    port_arg,
+    positive_arg,
+    seed_arg,
+    speedup_arg,
+    write_json,
+)
 from autopilot.config import load_params, load_sitl
 from autopilot.control.sliding_surface import design_controller
 from autopilot.scenario import load_scenario, scenario_names
@@ -28,64 +36,6 @@ from sim_bridge.offline import flight_metrics, fly
 COMMANDS = ("offline", "scenarios", "run")
 HELP_FLAGS = ("-h", "--help")
 UNSET = object()
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An argument error is one line on stderr and exit code 2."""
-
-    def error(self, message):
-        print(f"error: {self.prog}: {message}", file=sys.stderr, flush=True)
-        sys.exit(2)
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a port in 0..65535, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def _speedup(text: str) -> float | None:
-    if text == "max":
-        return None
-    try:
-        return _positive(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(
-            f"expected a number > 0 or 'max', got {text!r}") from None
-
-
-def _host(text: str) -> str:
-    if text != "localhost":
-        try:
-            ipaddress.IPv4Address(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected an IPv4 address or localhost, got {text!r}") from None
-    return text
 
 
 def _run_parser(sub) -> argparse.ArgumentParser:
@@ -102,18 +52,18 @@ def _run_parser(sub) -> argparse.ArgumentParser:
                     help="take the fault schedule, seed and initial position of a scenario")
     ap.add_argument("--twin", action="store_true",
                     help="fly the scenario's fault-free twin (same seed, no faults)")
-    ap.add_argument("--seed", type=_seed, metavar="N",
+    ap.add_argument("--seed", type=seed_arg, metavar="N",
                     help="seed for gusts and noise (default: the scenario's, else plant.seed)")
-    ap.add_argument("--bind", type=_host, metavar="ADDR",
+    ap.add_argument("--bind", type=host_arg, metavar="ADDR",
                     help="listen on this address (default: sim_link.address of sitl.yaml)")
-    ap.add_argument("--port", type=_port, metavar="N",
+    ap.add_argument("--port", type=port_arg, metavar="N",
                     help="listen on this UDP port (default: sim_link.port of sitl.yaml)")
     ap.add_argument("--lockstep", action="store_true",
                     help="step one control period per actuator command (else real time)")
-    ap.add_argument("--speedup", type=_speedup, metavar="X|max", default=UNSET,
+    ap.add_argument("--speedup", type=speedup_arg, metavar="X|max", default=UNSET,
                     help="lockstep: keep simulation time within X times wall time "
                          "(default 1; max: as fast as the controller answers)")
-    ap.add_argument("--duration", type=_positive, metavar="S",
+    ap.add_argument("--duration", type=positive_arg, metavar="S",
                     help="stop when simulation time reaches S seconds (default: run until "
                          "stopped)")
     ap.add_argument("--stats-json", metavar="FILE", help="write the counters here at exit")
@@ -121,7 +71,7 @@ def _run_parser(sub) -> argparse.ArgumentParser:
 
 
 def run_simulator(args, parser) -> int:
-    from sim_bridge.simulator import Simulator, is_loopback, lockstep_period_us
+    from sim_bridge.simulator import Simulator, lockstep_period_us
 
     speedup = 1.0
     if args.speedup is not UNSET:

@@ -86,7 +86,6 @@ cached datagram is the current state's.
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import math
 import signal
@@ -127,15 +126,6 @@ def lockstep_period_us(rate_hz: float) -> int:
         raise ValueError(f"the control period at {rate_hz:g} Hz is not a whole number of "
                          f"microseconds ({US_PER_S / rate_hz:.6g} us)")
     return period_us
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 @dataclass

@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.cli.common import guarded, write_json
+from autopilot.cli.common import OneLineParser, guarded, seed_arg, speedup_arg, write_json
 from autopilot.config import load_params, load_sitl
 from autopilot.flight_log import COLUMNS, read_csv_log, write_csv
 from autopilot.scenario import Scenario, load_scenario
@@ -104,6 +105,26 @@ def flight_from_log(path: Path, scenario: Scenario, seed: int) -> Flight:
     fill_true_effectiveness(log, scenario)
     final = tuple(float(log[c][-1]) for c in COLUMNS[1:13])
     return Flight(scenario, seed, log, final, len(log["t"]))
+
+
+def free_port_offset(sitl, start: int = 1000, stop: int = 9000, step: int = 37) -> int:
+    """An offset that makes every port ``octo-sitl --port-offset`` would use free now."""
+    bases = [sitl.sim.port] + [p for link in sitl.gcs_links
+                               for p in (link.local_port, link.remote.port)]
+    for off in range(start, stop, step):
+        socks = []
+        try:
+            for base in bases:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + off))
+            return off
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no block of free UDP ports")
 
 
 def pin_cpus(controller_pid: int, simulator_pid: int) -> None:
@@ -255,30 +276,18 @@ class Sitl:
         write_json(result, a.json)
 
 
-def speedup_arg(text: str) -> str:
-    if text == "max":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'max', got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError("must be > 0")
-    return text
-
-
 @guarded
 def main(argv=None) -> int:
     """Start the simulator and the flight controller and fly."""
-    ap = argparse.ArgumentParser(prog="octo-sitl", description=main.__doc__)
+    ap = OneLineParser(prog="octo-sitl", description=main.__doc__)
     ap.add_argument("--scenario", help="fly this scenario (e.g. paper/r2468); without it the "
                                        "vehicle waits for a ground station")
     ap.add_argument("--profile", help="plant profile (default: the scenario's, else paper)")
-    ap.add_argument("--seed", type=int, help="seed for gusts and noise")
+    ap.add_argument("--seed", type=seed_arg, help="seed for gusts and noise")
     ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
     ap.add_argument("--lockstep", action="store_true",
                     help="the simulator steps only with the controls for each step")
-    ap.add_argument("--speedup", default="1", type=speedup_arg,
+    ap.add_argument("--speedup", default="1",
                     help="lockstep pace: a factor of real time, or 'max'")
     ap.add_argument("--twin", action=argparse.BooleanOptionalAction, default=None,
                     help="also fly the fault-free twin (default: in lockstep only)")
@@ -291,6 +300,10 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", metavar="DIR", help="write paper-style figures")
     ap.add_argument("--stats-json", metavar="FILE", help="the controller's timing statistics")
     args = ap.parse_args(argv)
+    try:
+        speedup_arg(args.speedup)
+    except argparse.ArgumentTypeError as exc:
+        ap.error(f"argument --speedup: {exc}")
     if not 0 <= args.port_offset <= 10000:
         ap.error("--port-offset must be in 0..10000")
     return Sitl(args).run()

@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.config import load_params
+from autopilot.config import load_params, load_sitl
 from autopilot.flight_log import read_csv_log
 from autopilot.mavlink_udp import MavlinkUdp
 from autopilot.scenario import load_scenario
 from sim_bridge.offline import fly
+from sim_bridge.sitl import free_port_offset as sitl_free_port_offset
 
 
 def free_udp_ports(n: int) -> list[int]:
@@ -37,24 +38,14 @@ def free_udp_ports(n: int) -> list[int]:
             s.close()
 
 
-def free_port_offset(bases=(4560, 18570, 14550, 14580, 14540), tries=50) -> int:
-    """An offset that makes every default port free right now."""
-    rng = np.random.default_rng()
-    for _ in range(tries):
-        off = int(rng.integers(1000, 9000))
-        try:
-            socks = []
-            for base in bases:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + off))
-            return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    pytest.skip("no free block of UDP ports")
+def free_port_offset() -> int:
+    """An offset that makes every default SITL port free right now (random start, so that
+    tests running side by side pick different blocks)."""
+    start = int(np.random.default_rng().integers(1000, 8000))
+    try:
+        return sitl_free_port_offset(load_sitl(), start=start)
+    except RuntimeError:
+        pytest.skip("no free block of UDP ports")
 
 
 class Proc:

@@ -3,25 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import sys
 
-from autopilot.cli.common import guarded
+from autopilot.cli.common import (
+    OneLineParser,
+    guarded,
+    host_arg,
+    host_port_arg,
+    port_arg,
+    positive_arg,
+    warn_if_exposed,
+)
 from autopilot.config import load_params, load_sitl
 from autopilot.flight_controller import FlightController
 from autopilot.scenario import load_scenario
-
-
-def parse_host_port(text: str, default_host: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    host = host or default_host
-    try:
-        value = int(port)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT or PORT, got {text!r}") from None
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port out of range: {value}")
-    return host, value
 
 
 def parse_gcs_ports(text: str) -> list[tuple[int, str, int]]:
@@ -42,15 +37,6 @@ def parse_gcs_ports(text: str) -> list[tuple[int, str, int]]:
     return links
 
 
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def add_common_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
     ap.add_argument("--profile", help="plant profile the vehicle facts come from "
@@ -60,7 +46,7 @@ def add_common_arguments(ap: argparse.ArgumentParser) -> None:
                     help="fly the scenario's fault-free twin (the same flight without faults)")
     ap.add_argument("--lockstep", action="store_true",
                     help="run on the simulator's clock, one step per state")
-    ap.add_argument("--duration", type=float, metavar="S",
+    ap.add_argument("--duration", type=positive_arg, metavar="S",
                     help="stop after S seconds of vehicle time (default: the scenario's)")
     ap.add_argument("--log", metavar="FILE.csv", help="stream one CSV row per control step")
     ap.add_argument("--stats-json", metavar="FILE", help="write timing statistics at exit")
@@ -70,14 +56,15 @@ def add_common_arguments(ap: argparse.ArgumentParser) -> None:
 def main(argv=None) -> int:
     """The flight controller: SMC allocation on a fixed-rate loop, MAVLink to the
     simulator and to ground stations."""
-    ap = argparse.ArgumentParser(prog="octo-autopilot", description=main.__doc__)
+    ap = OneLineParser(prog="octo-autopilot", description=main.__doc__)
     add_common_arguments(ap)
-    ap.add_argument("--sim", metavar="HOST:PORT", help="the simulator (default: params/sitl.yaml)")
-    ap.add_argument("--sim-local-port", type=int, default=0, metavar="PORT",
+    ap.add_argument("--sim", metavar="HOST:PORT", type=host_port_arg,
+                    help="the simulator (default: params/sitl.yaml)")
+    ap.add_argument("--sim-local-port", type=port_arg, default=0, metavar="PORT",
                     help="local port of the simulator link (default: any free one)")
     ap.add_argument("--gcs-ports", metavar="LOCAL:REMOTE,...", type=parse_gcs_ports,
                     help="GCS links (default 18570:14550,14580:14540; '' for none)")
-    ap.add_argument("--bind", default="127.0.0.1",
+    ap.add_argument("--bind", default="127.0.0.1", type=host_arg,
                     help="local address of every link (default loopback)")
     args = ap.parse_args(argv)
     sitl = load_sitl(args.params)
@@ -88,14 +75,9 @@ def main(argv=None) -> int:
         scenario = scenario.fault_free_twin()
     profile = args.profile or (scenario.profile if scenario else "paper")
     params = load_params(args.params, profile=profile)
-    sim = parse_host_port(args.sim, sitl.sim.host) if args.sim else None
-    if args.duration is not None and not args.duration > 0:
-        ap.error("--duration must be > 0")
-    if not is_loopback(args.bind):
-        print(f"octo-autopilot: warning: listening on {args.bind}, beyond this machine",
-              file=sys.stderr, flush=True)
+    warn_if_exposed("octo-autopilot", args.bind)
     fc = FlightController(params, sitl, scenario=scenario, lockstep=args.lockstep,
-                          sim_endpoint=sim, gcs_ports=args.gcs_ports, bind=args.bind,
+                          sim_endpoint=args.sim, gcs_ports=args.gcs_ports, bind=args.bind,
                           log_path=args.log, stats_path=args.stats_json,
                           duration_s=args.duration, sim_local_port=args.sim_local_port)
     return fc.run()

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
+import ipaddress
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -36,3 +39,84 @@ def write_json(obj, target: str | None) -> None:
         print(text)
     else:
         Path(target).write_text(text + "\n", encoding="utf-8")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument error is one line on stderr and exit code 2."""
+
+    def error(self, message):
+        print(f"error: {self.prog}: {message}", file=sys.stderr, flush=True)
+        sys.exit(EXIT_CONFIG_ERROR)
+
+
+def is_loopback(host: str) -> bool:
+    """True for localhost and the 127.0.0.0/8 (and ::1) addresses."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def warn_if_exposed(prog: str, host: str) -> None:
+    if not is_loopback(host):
+        print(f"{prog}: warning: listening on {host}, beyond this machine",
+              file=sys.stderr, flush=True)
+
+
+def port_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port in 0..65535, got {value}")
+    return value
+
+
+def seed_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def positive_arg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def speedup_arg(text: str) -> float | None:
+    """A lockstep pace: a factor of real time, or ``max`` (None: no pacing)."""
+    if text == "max":
+        return None
+    try:
+        return positive_arg(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 0 or 'max', got {text!r}") from None
+
+
+def host_arg(text: str) -> str:
+    if text != "localhost":
+        try:
+            ipaddress.IPv4Address(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an IPv4 address or localhost, got {text!r}") from None
+    return text
+
+
+def host_port_arg(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``PORT`` on loopback)."""
+    host, _, port = text.rpartition(":")
+    return host_arg(host or "127.0.0.1"), port_arg(port)

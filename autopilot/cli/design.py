@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
-from autopilot.cli.common import guarded, write_json
+from autopilot.cli.common import OneLineParser, guarded, write_json
 from autopilot.config import load_params
 from autopilot.control.sliding_surface import design_controller
 
@@ -42,7 +41,7 @@ def _text(report: dict) -> str:
 @guarded
 def main(argv=None) -> int:
     """Print the reduced-order poles, M_a, the linear gains and the hover rotor speed."""
-    ap = argparse.ArgumentParser(prog="octo-design", description=main.__doc__)
+    ap = OneLineParser(prog="octo-design", description=main.__doc__)
     ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
     ap.add_argument("--controller", metavar="FILE", help="controller YAML to use instead")
     ap.add_argument("--vehicle", metavar="FILE", help="vehicle YAML to use instead")
