@@ -24,13 +24,39 @@ NAMED_VALUE_FLOAT at ``telemetry_hz.stats``: ``PERR_P99``, ``PERR_MAX`` (period
 error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
 ``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost by
 sequence).  Commands get COMMAND_ACK ``UNSUPPORTED`` here.
+
+Parameters (the MAVLink parameter protocol; the table is
+``params/mavlink_parameters.yaml``, the logic :mod:`autopilot.parameters`).  Only
+requests targeted at our system id (or 0) and component id (or 0) are served:
+
+- PARAM_REQUEST_LIST: every PARAM_VALUE, with ``param_index`` and the fixed
+  ``param_count``, on the link the request came from, ``PARAM_BATCH`` per cycle so
+  that a list never floods the link or stalls the loop; a new request restarts it.
+- PARAM_REQUEST_READ by name (``param_index`` -1) or by index: its PARAM_VALUE on the
+  link the request came from.  As PX4: an unknown name gets no answer (clients probe
+  for optional parameters); an index out of range gets a STATUSTEXT.
+- PARAM_SET: always answered with PARAM_VALUE, on every GCS link so that every
+  ground station's copy stays current: the new value if accepted, the old one if
+  refused, with a STATUSTEXT giving the reason.  An unknown name has no value to
+  answer with; it gets the STATUSTEXT only (as PX4).  Integer parameters are read
+  bytewise unless the request says REAL32, in which case the float must be integral.
+- ``apply: immediate`` parameters are in effect at once; ``apply: on_arm`` ones (the
+  controller design) read back at once and take effect at the next arming, when the
+  controller is designed again from them (a STATUSTEXT says so when set while armed).
+- With a parameter file (``--param-file``) the values that differ from the defaults
+  are read at start and saved after every accepted change.  A file that cannot be
+  used (an unknown name, a bad value, a syntax error) leaves every parameter at its
+  default, with a warning naming the line; the next save first moves it aside to
+  ``FILE.corrupt``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import math
+import os
 import queue
 import signal
 import sys
@@ -39,16 +65,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot import hil
-from autopilot.config import Params, SitlParams
+from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
 from autopilot.control.effectiveness import hover_speed
 from autopilot.flight_log import COLUMNS
 from autopilot.mavlink_codec import SIM_LINK_CODECS
 from autopilot.mavlink_udp import MavlinkUdp
+from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
 from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
 
@@ -56,6 +84,12 @@ from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
 PX4_MAIN_POSCTL = 3
 PX4_MAIN_AUTO = 4
 PX4_SUB_AUTO_MISSION = 4
+
+# PARAM_VALUE messages sent per cycle and link while answering PARAM_REQUEST_LIST
+PARAM_BATCH = 20
+
+_PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+                   mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
@@ -149,8 +183,9 @@ class FlightController:
                  lockstep: bool = False, sim_endpoint: tuple[str, int] | None = None,
                  gcs_ports: list[tuple[int, str, int]] | None = None, bind: str = "127.0.0.1",
                  log_path: str | None = None, stats_path: str | None = None,
-                 duration_s: float | None = None, sim_local_port: int = 0, out=print):
-        self.params = params
+                 duration_s: float | None = None, sim_local_port: int = 0,
+                 param_file: str | Path | None = None,
+                 parameters: ParameterTable | None = None, out=print):
         self.sitl = sitl
         self.scenario = scenario
         self.reference = scenario.reference if scenario else None
@@ -158,6 +193,19 @@ class FlightController:
             scenario.duration_s if scenario else None)
         self.lockstep = lockstep
         self.out = out
+        self.parameters = parameters if parameters is not None else ParameterTable(params, sitl)
+        self.param_file = Path(param_file) if param_file else None
+        self._param_file_corrupt = False
+        self._param_streams: dict = {}       # link -> next index of a PARAM_REQUEST_LIST
+        self.param_sets = {"accepted": 0, "refused": 0}
+        ports = gcs_ports if gcs_ports is not None else [
+            (link.local_port, link.remote.host, link.remote.port) for link in sitl.gcs_links]
+        self.gcs = [MavlinkUdp((bind, local), (host, port), sitl.system_id, sitl.component_id,
+                               name=f"gcs:{local}") for local, host, port in ports]
+        if self.param_file is not None:
+            self._load_parameters()
+        params = dataclasses.replace(params, controller=self.parameters.apply_pending())
+        self.params = params
         self.core = FlightCore(params.vehicle, params.controller)
         self.period_s = params.controller.period_s
         self.omega_max = params.vehicle.omega_max
@@ -166,10 +214,6 @@ class FlightController:
         self.sim_address = sim
         self.sim = MavlinkUdp((bind, sim_local_port), sim, sitl.system_id, sitl.component_id,
                               name="sim")
-        ports = gcs_ports if gcs_ports is not None else [
-            (link.local_port, link.remote.host, link.remote.port) for link in sitl.gcs_links]
-        self.gcs = [MavlinkUdp((bind, local), (host, port), sitl.system_id, sitl.component_id,
-                               name=f"gcs:{local}") for local, host, port in ports]
         self.sim_src = (sitl.sim_system_id, sitl.sim_component_id)
         self.counters = SimLinkCounters()
         self.period_error = Histogram()
@@ -197,9 +241,15 @@ class FlightController:
         self.gcs_commands = 0
 
     # ------------------------------------------------------------ messages
-    def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """A line on stdout and a STATUSTEXT on every GCS link."""
+    def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO,
+            status: str | None = None) -> None:
+        """A line on stdout and a STATUSTEXT on every GCS link (``status``: a shorter text
+        for the STATUSTEXT, which holds 50 characters)."""
         self.out(f"octo-autopilot: {text}", flush=True)
+        self.statustext(status or text, severity)
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT (the first 50 characters of ``text``) on every GCS link."""
         msg = mavlink.MAVLink_statustext_message(severity, text[:50].encode())
         for link in self.gcs:
             link.send(msg)
@@ -254,12 +304,13 @@ class FlightController:
                 self.counters.foreign += sum(
                     src != self.sim_src for src in self.sim.account_unparsed(older))
             chosen = datagrams[-1:]
-        got = False
+        got = alive = False
         for data, _ in chosen:
             sample = self._state_from(data)
-            if sample is not None and self._accept(sample):
-                got = True
-        if got:
+            if sample is not None:
+                alive = True          # a repeated state still shows the link is up
+                got = self._accept(sample) or got
+        if alive:
             self._last_state_wall = time.monotonic()
             if not self.link_ok:
                 self.link_ok = True
@@ -293,14 +344,36 @@ class FlightController:
             return "the simulator reports no rotor speeds"
         return None
 
+    def _refuse_arming(self, reason: str) -> bool:
+        now = time.monotonic()
+        if now - self._last_refusal >= 1.0:
+            self._last_refusal = now
+            self.say(f"arming refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+        return False
+
+    def _apply_pending_parameters(self) -> str | None:
+        """Design the controller again from the pending parameter changes and put them in
+        effect; None when done, else why the design failed (nothing changes then)."""
+        names = self.parameters.pending
+        if not names:
+            return None
+        try:
+            core = FlightCore(self.params.vehicle, self.parameters.controller_params())
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            return f"controller design failed: {exc}"
+        controller = self.parameters.apply_pending()
+        self.params = dataclasses.replace(self.params, controller=controller)
+        self.core = core
+        self.say(f"parameters applied: {', '.join(names)}",
+                 status=f"{len(names)} parameter change(s) applied")
+        return None
+
     def try_arm(self) -> bool:
         reason = self.arming_refusal()
+        if reason is None:
+            reason = self._apply_pending_parameters()
         if reason is not None:
-            now = time.monotonic()
-            if now - self._last_refusal >= 1.0:
-                self._last_refusal = now
-                self.say(f"arming refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
-            return False
+            return self._refuse_arming(reason)
         s = self.sample
         self.core.engage(s.state, previous_command=s.omega)
         # the state at arming is the first measurement, one period after the last command
@@ -366,6 +439,8 @@ class FlightController:
             for msgs, _ in link.receive():
                 for msg in msgs:
                     self._gcs_message(link, msg)
+        if self._param_streams:
+            self._stream_parameters()
 
     def _gcs_message(self, link: MavlinkUdp, msg) -> None:
         mid = msg.get_msgId()
@@ -375,6 +450,103 @@ class FlightController:
                 link.send(mavlink.MAVLink_command_ack_message(
                     msg.command, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
                     msg.get_srcSystem(), msg.get_srcComponent()))
+        elif mid in _PARAM_MESSAGES:
+            if msg.target_system in (0, self.sitl.system_id) and \
+                    msg.target_component in (0, self.sitl.component_id):
+                self._parameter_message(link, msg)
+
+    # ------------------------------------------------------------ parameters
+    def _load_parameters(self) -> None:
+        try:
+            changed = self.parameters.load(self.param_file)
+        except ConfigError as err:
+            self._param_file_corrupt = True
+            print(f"octo-autopilot: warning: parameter file not used: {err}; every "
+                  f"parameter is at its default", file=sys.stderr, flush=True)
+            self.statustext("parameter file unusable: all defaults",
+                            mavlink.MAV_SEVERITY_CRITICAL)
+            return
+        if changed:
+            self.out(f"octo-autopilot: parameters from {self.param_file}: "
+                     f"{', '.join(changed)}", flush=True)
+
+    def _save_parameters(self) -> None:
+        path = self.param_file
+        try:
+            if self._param_file_corrupt and path.exists():
+                os.replace(path, f"{path}.corrupt")
+                self.say(f"the unusable parameter file is kept as {path}.corrupt",
+                         mavlink.MAV_SEVERITY_WARNING, status="bad parameter file moved aside")
+            self._param_file_corrupt = False
+            self.parameters.save(path)
+        except OSError as exc:
+            self.say(f"cannot save the parameters to {path}: {exc.strerror or exc}",
+                     mavlink.MAV_SEVERITY_ERROR, status="parameters not saved")
+
+    def _param_value(self, key):
+        name, value, param_type, index = self.parameters.wire(key)
+        return mavlink.MAVLink_param_value_message(name.encode(), value, param_type,
+                                                   self.parameters.count, index)
+
+    def _stream_parameters(self) -> None:
+        count = self.parameters.count
+        for link, start in list(self._param_streams.items()):
+            end = min(start + PARAM_BATCH, count)
+            link.send(*(self._param_value(i) for i in range(start, end)))
+            if end >= count:
+                del self._param_streams[link]
+            else:
+                self._param_streams[link] = end
+
+    def _parameter_message(self, link: MavlinkUdp, msg) -> None:
+        mid = msg.get_msgId()
+        table = self.parameters
+        if mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            self._param_streams[link] = 0
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if msg.param_index < 0:
+                if msg.param_id in table:
+                    link.send(self._param_value(msg.param_id))
+            elif msg.param_index < table.count:
+                link.send(self._param_value(msg.param_index))
+            else:
+                self.say(f"no parameter at index {msg.param_index} "
+                         f"(there are {table.count})", mavlink.MAV_SEVERITY_WARNING)
+        else:
+            self._set_parameter(msg)
+
+    def _set_parameter(self, msg) -> None:
+        name = msg.param_id
+        table = self.parameters
+        if name not in table:
+            self.param_sets["refused"] += 1
+            self.say(f"unknown parameter {name}", mavlink.MAV_SEVERITY_WARNING)
+            return
+        defn = table.definition(name)
+        before = table.get(name)
+        try:
+            value = decode_value(msg.param_value, msg.param_type)
+        except ValueError:
+            ok, reason = False, f"unsupported type {msg.param_type}"
+        else:
+            ok, _, reason = table.set(name, value)
+        if not ok:
+            self.param_sets["refused"] += 1
+            self.say(f"{name}: {reason}", mavlink.MAV_SEVERITY_WARNING)
+        else:
+            self.param_sets["accepted"] += 1
+        answer = self._param_value(name)
+        for link in self.gcs:
+            link.send(answer)
+        if not ok or table.get(name) == before:
+            return
+        if defn.apply == "immediate":
+            self.params = dataclasses.replace(
+                self.params, controller=table.controller_params(include_pending=False))
+        elif self.armed:
+            self.say(f"{name} will apply at the next arming", mavlink.MAV_SEVERITY_NOTICE)
+        if self.param_file is not None:
+            self._save_parameters()
 
     def send_telemetry(self) -> None:
         now = time.monotonic()
@@ -536,6 +708,7 @@ class FlightController:
             "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict()},
             "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
             "gcs_commands": self.gcs_commands,
+            "param_sets": dict(self.param_sets),
             "log_rows_dropped": self.log.dropped_rows if self.log is not None else 0,
             "finished": self.finished,
             "aborted": self.aborted,

@@ -188,6 +188,8 @@ class Sitl:
             argv += ["--log", str(log)]
         if stats:
             argv += ["--stats-json", stats]
+        if self.args.param_file and not twin:
+            argv += ["--param-file", self.args.param_file]
         return argv
 
     # ----------------------------------------------------------------- run
@@ -299,6 +301,8 @@ def main(argv=None) -> int:
     ap.add_argument("--log", metavar="FILE.csv", help="write the flight's CSV log")
     ap.add_argument("--plot", metavar="DIR", help="write paper-style figures")
     ap.add_argument("--stats-json", metavar="FILE", help="the controller's timing statistics")
+    ap.add_argument("--param-file", metavar="FILE",
+                    help="keep the controller's MAVLink parameters in FILE across runs")
     args = ap.parse_args(argv)
     try:
         speedup_arg(args.speedup)

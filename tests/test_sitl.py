@@ -7,14 +7,13 @@ processes and talks to them over real UDP with pymavlink; nothing is mocked.
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
+from conftest import Proc, free_udp_ports, start_autopilot, start_sim
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.config import load_params, load_sitl
@@ -25,19 +24,6 @@ from sim_bridge.offline import fly
 from sim_bridge.sitl import free_port_offset as sitl_free_port_offset
 
 
-def free_udp_ports(n: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
-
-
 def free_port_offset() -> int:
     """An offset that makes every default SITL port free right now (random start, so that
     tests running side by side pick different blocks)."""
@@ -46,68 +32,6 @@ def free_port_offset() -> int:
         return sitl_free_port_offset(load_sitl(), start=start)
     except RuntimeError:
         pytest.skip("no free block of UDP ports")
-
-
-class Proc:
-    """A child process with its output collected line by line."""
-
-    def __init__(self, argv):
-        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, bufsize=1, start_new_session=True)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self):
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, text: str, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if any(text in line for line in self.lines):
-                return True
-            if self.p.poll() is not None:
-                time.sleep(0.1)
-                return any(text in line for line in self.lines)
-            time.sleep(0.02)
-        return False
-
-    def output(self) -> str:
-        return "\n".join(self.lines)
-
-    def stop(self, sig=signal.SIGTERM, timeout=10.0):
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        self._t.join(2.0)
-        return self.p.returncode
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in reversed(started):
-        p.stop(signal.SIGKILL)
-
-
-def start_sim(procs, port, *extra):
-    p = Proc([sys.executable, "-m", "sim_bridge.cli", "run", "--port", str(port), *extra])
-    procs.append(p)
-    assert p.wait_for("listening", 10.0), p.output()
-    return p
-
-
-def start_autopilot(procs, sim_port, gcs_local, gcs_remote, *extra):
-    p = Proc([sys.executable, "-m", "autopilot.cli.autopilot", "--sim", f"127.0.0.1:{sim_port}",
-              "--gcs-ports", f"{gcs_local}:{gcs_remote}", *extra])
-    procs.append(p)
-    return p
 
 
 def test_hover_through_two_processes(procs, tmp_path):
@@ -253,3 +177,15 @@ def test_octo_sitl_stops_both_on_sigterm():
                 open(f"/proc/{c}/stat").read().split()[2] == "Z"
     finally:
         p.stop(signal.SIGKILL)
+
+
+def test_an_idle_simulator_keeps_the_link_up(procs):
+    """Before arming the simulator only repeats its t = 0 state: that still shows the link
+    is alive."""
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    start_sim(procs, sim_port)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
+    assert fc.wait_for("simulator link up", 10.0), fc.output()
+    time.sleep(2.0)
+    assert "simulator link lost" not in fc.output()
+    assert fc.stop() == 0

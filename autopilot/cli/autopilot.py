@@ -66,6 +66,11 @@ def main(argv=None) -> int:
                     help="GCS links (default 18570:14550,14580:14540; '' for none)")
     ap.add_argument("--bind", default="127.0.0.1", type=host_arg,
                     help="local address of every link (default loopback)")
+    ap.add_argument("--param-file", metavar="FILE",
+                    help="keep the MAVLink parameters that differ from the defaults in FILE "
+                         "(NAME: value lines): read at start, saved after every accepted "
+                         "PARAM_SET; an unusable file leaves every parameter at its default "
+                         "with a warning (default: none, changes last until exit)")
     args = ap.parse_args(argv)
     sitl = load_sitl(args.params)
     scenario = load_scenario(args.scenario, args.params) if args.scenario else None
@@ -79,7 +84,8 @@ def main(argv=None) -> int:
     fc = FlightController(params, sitl, scenario=scenario, lockstep=args.lockstep,
                           sim_endpoint=args.sim, gcs_ports=args.gcs_ports, bind=args.bind,
                           log_path=args.log, stats_path=args.stats_json,
-                          duration_s=args.duration, sim_local_port=args.sim_local_port)
+                          duration_s=args.duration, sim_local_port=args.sim_local_port,
+                          param_file=args.param_file)
     return fc.run()
 
 

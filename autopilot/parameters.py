@@ -1,0 +1,342 @@
+"""The vehicle's MAVLink parameter table: values, refusals, pending changes, persistence.
+
+Pure table logic (no sockets); the flight controller serves it over the parameter
+protocol.  The table is the fixed list of ``params/mavlink_parameters.yaml``
+(:mod:`autopilot.parameter_spec`): ``count`` and every parameter's index never change.
+
+- :meth:`ParameterTable.set` checks a value on its own (a number, finite, an integer
+  for INT32, in range, one of the listed values) and against the others (``below``),
+  and refuses read-only parameters; the answer is ``(ok, value_now, reason)``.
+- A change of an ``apply: on_arm`` parameter reads back at once but is *pending*: the
+  running controller keeps the design it was armed with, and
+  :meth:`ParameterTable.apply_pending`, called at arming, returns the
+  :class:`autopilot.config.ControllerParams` to design the new one from.  ``immediate``
+  parameters are in effect as soon as they are set.
+- Integer parameters travel bytewise (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``,
+  as PX4 does): the int32's four bytes are read as a float32 (:func:`encode_value`,
+  :func:`decode_value`).
+- :meth:`ParameterTable.save` writes the values that differ from the defaults, one
+  ``NAME: value`` line each, atomically; :meth:`ParameterTable.load` applies such a
+  file all or nothing: a file with any bad line raises a
+  :class:`autopilot.config.ConfigError` naming the line, and leaves the table as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import struct
+import tempfile
+from pathlib import Path
+
+from autopilot.config import ConfigError, ControllerParams, Params, SitlParams
+from autopilot.parameter_spec import ParameterDef, format_value, load_mavlink_parameters
+
+# MAV_PARAM_TYPE (common.xml)
+MAV_PARAM_TYPE_UINT8 = 1
+MAV_PARAM_TYPE_INT8 = 2
+MAV_PARAM_TYPE_UINT16 = 3
+MAV_PARAM_TYPE_INT16 = 4
+MAV_PARAM_TYPE_UINT32 = 5
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+MAV_PARAM_TYPES = {"INT32": MAV_PARAM_TYPE_INT32, "REAL32": MAV_PARAM_TYPE_REAL32}
+
+# bytewise encoding: the integer sits in the low bytes of the float's four, little-endian
+_INT_FORMATS = {
+    "UINT8": (MAV_PARAM_TYPE_UINT8, "<B"), "INT8": (MAV_PARAM_TYPE_INT8, "<b"),
+    "UINT16": (MAV_PARAM_TYPE_UINT16, "<H"), "INT16": (MAV_PARAM_TYPE_INT16, "<h"),
+    "UINT32": (MAV_PARAM_TYPE_UINT32, "<I"), "INT32": (MAV_PARAM_TYPE_INT32, "<i"),
+}
+_TYPE_NAMES = {code: name for name, (code, _) in _INT_FORMATS.items()}
+_TYPE_NAMES[MAV_PARAM_TYPE_REAL32] = "REAL32"
+
+_INT_TEXT = re.compile(r"^[-+]?[0-9]+$")
+_LINE = re.compile(r"^([^:\s]+)\s*:\s*(.*)$")
+
+FILE_HEADER = ("# octo-autopilot parameters: the values that differ from the defaults of\n"
+               "# params/mavlink_parameters.yaml, one NAME: value per line.\n")
+
+
+def type_name(param_type) -> str:
+    """``"INT32"``, ``"REAL32"``, ... for a MAV_PARAM_TYPE code or a name."""
+    if isinstance(param_type, str):
+        if param_type not in _INT_FORMATS and param_type != "REAL32":
+            raise ValueError(f"unsupported parameter type {param_type!r}")
+        return param_type
+    try:
+        return _TYPE_NAMES[int(param_type)]
+    except (KeyError, ValueError, TypeError):
+        raise ValueError(f"unsupported parameter type {param_type!r}") from None
+
+
+def _is_signalling_nan(bits: int) -> bool:
+    return (bits & 0x7F800000) == 0x7F800000 and (bits & 0x007FFFFF) != 0 \
+        and not bits & 0x00400000
+
+
+def encode_value(value, param_type) -> float:
+    """The ``param_value`` float that carries ``value``.
+
+    REAL32: the value itself.  An integer type: its bytes, little-endian, read as a
+    float32 (bytewise encoding), e.g. INT32 1 is 1.4e-45.  Raises ValueError for an
+    integer out of the type's range, and for the int32 values whose bytes are a
+    signalling NaN, which a Python float cannot carry unchanged."""
+    name = type_name(param_type)
+    if name == "REAL32":
+        return float(value)
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError(f"{value!r} is not an integer")
+        value = int(value)
+    _, fmt = _INT_FORMATS[name]
+    try:
+        raw = struct.pack(fmt, value)
+    except struct.error:
+        raise ValueError(f"{value} does not fit {name}") from None
+    bits = int.from_bytes(raw.ljust(4, b"\0"), "little")
+    if _is_signalling_nan(bits):
+        raise ValueError(f"{value} cannot be carried bytewise in a float")
+    return struct.unpack("<f", bits.to_bytes(4, "little"))[0]
+
+
+def decode_value(param_value: float, param_type):
+    """The value a ``param_value`` float carries: REAL32 as is, an integer type read
+    bytewise from the float's four bytes (the inverse of :func:`encode_value`)."""
+    name = type_name(param_type)
+    if name == "REAL32":
+        return float(param_value)
+    _, fmt = _INT_FORMATS[name]
+    raw = struct.pack("<f", param_value)
+    return struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0]
+
+
+class ParameterTable:
+    """The parameter table, its values and what is in effect.
+
+    ``params`` is the loaded parameter bundle the ``source`` entries read (and whose
+    ``controller`` :meth:`controller_params` updates); ``sitl`` and ``spec_file``
+    default to the files of the directory ``params`` came from."""
+
+    def __init__(self, params: Params, sitl: SitlParams | None = None,
+                 spec_file: str | Path | None = None,
+                 definitions: tuple[ParameterDef, ...] | None = None):
+        self.definitions = definitions if definitions is not None else \
+            load_mavlink_parameters(params, sitl, spec_file)
+        self._controller = params.controller
+        self._index = {d.name: d.index for d in self.definitions}
+        self._values = [d.default for d in self.definitions]
+        self._applied = list(self._values)
+
+    # ----------------------------------------------------------------- reading
+    @property
+    def count(self) -> int:
+        return len(self.definitions)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(d.name for d in self.definitions)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __contains__(self, name) -> bool:
+        return name in self._index
+
+    def index_of(self, name: str) -> int:
+        """The index of ``name`` (KeyError if there is no such parameter)."""
+        return self._index[name]
+
+    def definition(self, key: str | int) -> ParameterDef:
+        """The definition of a parameter, by name or by index."""
+        return self.definitions[key if isinstance(key, int) else self._index[key]]
+
+    def get(self, key: str | int):
+        """The value (int for INT32, float for REAL32), by name or by index; a pending
+        change reads back as the new value."""
+        return self._values[key if isinstance(key, int) else self._index[key]]
+
+    def default(self, name: str):
+        return self.definition(name).default
+
+    def non_default(self) -> dict:
+        """``{name: value}`` of every parameter that differs from its default, in order."""
+        return {d.name: v for d, v in zip(self.definitions, self._values) if v != d.default}
+
+    # ----------------------------------------------------------------- setting
+    def _relation_error(self, defn: ParameterDef, value, values: list) -> str | None:
+        """Why ``value`` for ``defn`` breaks a ``below`` relation with ``values`` (None: it
+        does not)."""
+        if defn.below is not None:
+            other = self.definition(defn.below)
+            if not value < values[other.index]:
+                return f"must be below {other.name} ({format_value(values[other.index])})"
+        for d in self.definitions:
+            if d.below == defn.name and not values[d.index] < value:
+                return f"must be above {d.name} ({format_value(values[d.index])})"
+        return None
+
+    def check(self, name: str, value) -> tuple[bool, object, str | None]:
+        """What :meth:`set` would answer, without setting anything:
+        ``(ok, the value it would have, reason)``."""
+        if name not in self._index:
+            return False, None, f"unknown parameter {name}"
+        defn = self.definition(name)
+        current = self._values[defn.index]
+        if defn.apply == "read_only":
+            return False, current, "read-only"
+        typed, reason = defn.check(value)
+        if reason is None:
+            reason = self._relation_error(defn, typed, self._values)
+        if reason is not None:
+            return False, current, reason
+        if not defn.is_int:
+            # the same float32 as the default (or the present value) keeps it exactly
+            for keep in (defn.default, current):
+                if typed == defn.check(keep)[0]:
+                    typed = keep
+                    break
+        return True, typed, None
+
+    def set(self, name: str, value) -> tuple[bool, object, str | None]:
+        """Set ``name`` to ``value``: ``(ok, value_now, reason)``.  Refused (the value
+        unchanged, ``reason`` says why): an unknown name (``value_now`` None), a read-only
+        parameter, anything but a finite number, a non-integral value for an INT32, a
+        value outside the range or the listed values, or one that breaks ``below``."""
+        ok, value_now, reason = self.check(name, value)
+        if ok:
+            i = self._index[name]
+            self._values[i] = value_now
+            if self.definitions[i].apply == "immediate":
+                self._applied[i] = value_now
+        return ok, value_now, reason
+
+    # ----------------------------------------------------------------- applying
+    @property
+    def pending(self) -> tuple[str, ...]:
+        """The ``on_arm`` parameters whose value is not yet in effect."""
+        return tuple(d.name for d in self.definitions
+                     if d.apply == "on_arm" and self._values[d.index] != self._applied[d.index])
+
+    def controller_params(self, include_pending: bool = True) -> ControllerParams:
+        """The controller parameters the table stands for (``dataclasses.replace`` of the
+        loaded ones); without ``include_pending`` only what is in effect."""
+        values = self._values if include_pending else self._applied
+        controller = self._controller
+        for d in self.definitions:
+            v = values[d.index]
+            if d.source is not None and d.source.root == "controller" and v != d.default:
+                controller = d.source.write(controller, v)
+        return controller
+
+    def apply_pending(self) -> ControllerParams:
+        """Put the pending changes in effect (at arming); returns the controller
+        parameters to design from."""
+        self._applied = list(self._values)
+        return self.controller_params()
+
+    # ------------------------------------------------------------- persistence
+    def save(self, path: str | Path) -> None:
+        """Write the values that differ from the defaults to ``path``, atomically: a
+        temporary file in the same directory, flushed and synced, renamed over
+        ``path``, then the directory synced.  Raises OSError."""
+        path = Path(path)
+        lines = [FILE_HEADER]
+        for name, value in self.non_default().items():
+            lines.append(f"{name}: {value if isinstance(value, int) else repr(float(value))}\n")
+        directory = path.parent if str(path.parent) else Path(".")
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write("".join(lines))
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+        dir_fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+
+    def read_file(self, path: str | Path) -> list | None:
+        """The values of a saved file, validated, as a full list by index (defaults for
+        the parameters it does not name); None if there is no such file.  Raises
+        :class:`ConfigError` naming the first bad line."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        except UnicodeDecodeError:
+            raise ConfigError(path, "", "not UTF-8 text") from None
+        except OSError as exc:
+            raise ConfigError(path, "", f"cannot read: {exc.strerror or exc}") from None
+        values = [d.default for d in self.definitions]
+        given: dict[str, int] = {}
+        for number, line in enumerate(text.splitlines(), 1):
+            body = line.split("#", 1)[0].strip()
+            if not body:
+                continue
+            where = f"line {number}"
+            m = _LINE.match(body)
+            if m is None:
+                raise ConfigError(path, where, f"expected NAME: value, got {body!r}")
+            name, raw = m.group(1), m.group(2).strip()
+            if name not in self._index:
+                raise ConfigError(path, where, f"unknown parameter {name}")
+            if name in given:
+                raise ConfigError(path, where, f"{name} given twice (also line {given[name]})")
+            given[name] = number
+            defn = self.definition(name)
+            if defn.apply == "read_only":
+                raise ConfigError(path, where, f"{name} is read-only")
+            if _INT_TEXT.match(raw):
+                value = int(raw)
+            else:
+                try:
+                    value = float(raw)
+                except ValueError:
+                    raise ConfigError(path, where,
+                                      f"{name}: expected a number, got {raw!r}") from None
+            typed, reason = defn.check(value)
+            if reason is not None:
+                raise ConfigError(path, where, f"{name}: {reason}")
+            values[defn.index] = typed
+        for name, number in given.items():
+            defn = self.definition(name)
+            reason = self._relation_error(defn, values[defn.index], values)
+            if reason is not None:
+                raise ConfigError(path, f"line {number}", f"{name}: {reason}")
+        return values
+
+    def load(self, path: str | Path) -> tuple[str, ...]:
+        """Apply a saved file: every parameter it names takes its value, every other one
+        its default (a missing file: all defaults).  ``on_arm`` changes are pending as
+        if set.  Returns the names whose value changed.  A bad file raises
+        :class:`ConfigError` and changes nothing."""
+        values = self.read_file(path)
+        if values is None:
+            values = [d.default for d in self.definitions]
+        changed = []
+        for d, v in zip(self.definitions, values):
+            if v != self._values[d.index]:
+                changed.append(d.name)
+            self._values[d.index] = v
+            if d.apply == "immediate":
+                self._applied[d.index] = v
+        return tuple(changed)
+
+    # -------------------------------------------------------------- the wire
+    def wire(self, key: str | int) -> tuple[str, float, int, int]:
+        """``(param_id, param_value, param_type, param_index)`` of a PARAM_VALUE."""
+        d = self.definition(key)
+        return d.name, encode_value(self._values[d.index], d.type), MAV_PARAM_TYPES[d.type], \
+            d.index
+
