@@ -25,6 +25,10 @@ error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
 ``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost by
 sequence).  Commands get COMMAND_ACK ``UNSUPPORTED`` here.
 
+Missions: the mission protocol of :mod:`autopilot.mission` (upload, download,
+clear, set current) on the link a transfer came from.  Flying a mission is not
+part of the controller yet.
+
 Parameters (the MAVLink parameter protocol; the table is
 ``params/mavlink_parameters.yaml``, the logic :mod:`autopilot.parameters`).  Only
 requests targeted at our system id (or 0) and component id (or 0) are served:
@@ -68,7 +72,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import hil
+from autopilot import hil, modes
 from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
@@ -76,24 +80,21 @@ from autopilot.control.effectiveness import hover_speed
 from autopilot.flight_log import COLUMNS
 from autopilot.mavlink_codec import SIM_LINK_CODECS
 from autopilot.mavlink_udp import MavlinkUdp
+from autopilot.mission import MissionServer
 from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
 from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
 
-# PX4 custom modes (SPEC §11): custom_mode = main << 16 | sub << 24
-PX4_MAIN_POSCTL = 3
-PX4_MAIN_AUTO = 4
-PX4_SUB_AUTO_MISSION = 4
-
 # PARAM_VALUE messages sent per cycle and link while answering PARAM_REQUEST_LIST
 PARAM_BATCH = 20
 
+_MISSION_MESSAGES = (
+    mavlink.MAVLINK_MSG_ID_MISSION_COUNT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
+    mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT)
 _PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
 
 
 @dataclass
@@ -198,6 +199,8 @@ class FlightController:
         self._param_file_corrupt = False
         self._param_streams: dict = {}       # link -> next index of a PARAM_REQUEST_LIST
         self.param_sets = {"accepted": 0, "refused": 0}
+        self.missions = MissionServer(sitl.system_id, sitl.component_id)
+        self._mission_link: MavlinkUdp | None = None
         ports = gcs_ports if gcs_ports is not None else [
             (link.local_port, link.remote.host, link.remote.port) for link in sitl.gcs_links]
         self.gcs = [MavlinkUdp((bind, local), (host, port), sitl.system_id, sitl.component_id,
@@ -441,6 +444,8 @@ class FlightController:
                     self._gcs_message(link, msg)
         if self._param_streams:
             self._stream_parameters()
+        if self.missions.busy and self._mission_link is not None:
+            self._mission_link.send(*self.missions.tick(time.monotonic()))
 
     def _gcs_message(self, link: MavlinkUdp, msg) -> None:
         mid = msg.get_msgId()
@@ -450,6 +455,12 @@ class FlightController:
                 link.send(mavlink.MAVLink_command_ack_message(
                     msg.command, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
                     msg.get_srcSystem(), msg.get_srcComponent()))
+        elif mid in _MISSION_MESSAGES:
+            replies = self.missions.handle(msg, time.monotonic())
+            if self.missions.busy:
+                self._mission_link = link
+            if replies:
+                link.send(*replies)
         elif mid in _PARAM_MESSAGES:
             if msg.target_system in (0, self.sitl.system_id) and \
                     msg.target_component in (0, self.sitl.component_id):
@@ -574,9 +585,9 @@ class FlightController:
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if self.armed and self.scenario is not None:
-            custom = px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_MISSION)
+            custom = modes.MISSION.custom_mode
         else:
-            custom = px4_custom_mode(PX4_MAIN_POSCTL)
+            custom = modes.POSCTL.custom_mode
         if self.aborted or (self.armed and not self.link_ok):
             status = mavlink.MAV_STATE_CRITICAL
         else:
