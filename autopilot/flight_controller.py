@@ -23,7 +23,11 @@ ATTITUDE, LOCAL_POSITION_NED, STATUSTEXT and the loop statistics as
 NAMED_VALUE_FLOAT at ``telemetry_hz.stats``: ``PERR_P99``, ``PERR_MAX`` (period
 error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
 ``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost by
-sequence).  Commands get COMMAND_ACK ``UNSUPPORTED`` here.
+sequence).  Every COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK:
+``REQUEST_MESSAGE`` (AUTOPILOT_VERSION, HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED,
+MISSION_CURRENT; the message follows the ACK), ``REQUEST_AUTOPILOT_CAPABILITIES`` and
+``SET_MESSAGE_INTERVAL`` (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED) are served; bad
+parameters are ``DENIED``; every other command is ``UNSUPPORTED`` for now.
 
 Missions: the mission protocol of :mod:`autopilot.mission` (upload, download,
 clear, set current) on the link a transfer came from.  Flying a mission is not
@@ -84,6 +88,10 @@ from autopilot.mission import MissionServer
 from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
 from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
+
+#: AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | type
+#: (type 0 = development), the package version 0.1.0.
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0
 
 # PARAM_VALUE messages sent per cycle and link while answering PARAM_REQUEST_LIST
 PARAM_BATCH = 20
@@ -222,9 +230,10 @@ class FlightController:
         self.period_error = Histogram()
         self.compute = Histogram()
         self.scheduler = DeadlineScheduler(self.period_s, sitl.spin_s)
-        self.telemetry = Telemetry({"heartbeat": sitl.heartbeat_hz, "attitude": sitl.attitude_hz,
-                                    "local_position": sitl.local_position_hz,
-                                    "stats": sitl.stats_hz})
+        self._default_rates = {"heartbeat": sitl.heartbeat_hz, "attitude": sitl.attitude_hz,
+                               "local_position": sitl.local_position_hz,
+                               "stats": sitl.stats_hz}
+        self.telemetry = Telemetry(dict(self._default_rates))
         self.log = CsvLog(log_path) if log_path else None
         self.stats_path = stats_path
         self.sample: hil.StateSample | None = None
@@ -450,11 +459,13 @@ class FlightController:
     def _gcs_message(self, link: MavlinkUdp, msg) -> None:
         mid = msg.get_msgId()
         if mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
-            if msg.target_system in (0, self.sitl.system_id):
+            if msg.target_system in (0, self.sitl.system_id) and \
+                    msg.target_component in (0, self.sitl.component_id):
                 self.gcs_commands += 1
+                result, extra = self._command(msg)
                 link.send(mavlink.MAVLink_command_ack_message(
-                    msg.command, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
-                    msg.get_srcSystem(), msg.get_srcComponent()))
+                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
+                    *extra)
         elif mid in _MISSION_MESSAGES:
             replies = self.missions.handle(msg, time.monotonic())
             if self.missions.busy:
@@ -465,6 +476,81 @@ class FlightController:
             if msg.target_system in (0, self.sitl.system_id) and \
                     msg.target_component in (0, self.sitl.component_id):
                 self._parameter_message(link, msg)
+
+    # --------------------------------------------------------------- commands
+    def _command(self, msg) -> tuple[int, list]:
+        """The one final result of a COMMAND_LONG / COMMAND_INT and the messages that follow
+        its COMMAND_ACK.  Commands this vehicle does not implement: UNSUPPORTED."""
+        cmd = msg.command
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(msg.param1)
+        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return mavlink.MAV_RESULT_ACCEPTED, [self._autopilot_version()]
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_message_interval(msg.param1, msg.param2), []
+        return mavlink.MAV_RESULT_UNSUPPORTED, []
+
+    def _message_now(self, msg_id: int):
+        """The message ``msg_id`` as it would be sent now (None: not one we send)."""
+        s = self.sample
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            return self._heartbeat()
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE and s is not None:
+            x = s.state
+            return mavlink.MAVLink_attitude_message(self._boot_ms(), x[3], x[4], x[5], x[9],
+                                                    x[10], x[11])
+        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and s is not None:
+            x = s.state
+            return mavlink.MAVLink_local_position_ned_message(self._boot_ms(), x[0], x[1], x[2],
+                                                              x[6], x[7], x[8])
+        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return self.missions.current_message()
+        return None
+
+    def _request_message(self, param1: float) -> tuple[int, list]:
+        if not (math.isfinite(param1) and param1 == int(param1) and param1 >= 0):
+            return mavlink.MAV_RESULT_DENIED, []
+        msg = self._message_now(int(param1))
+        if msg is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED, []
+        return mavlink.MAV_RESULT_ACCEPTED, [msg]
+
+    def _set_message_interval(self, param1: float, param2: float) -> int:
+        """param1 the message id, param2 the interval in us (-1 stop, 0 default)."""
+        streams = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "heartbeat",
+                   mavlink.MAVLINK_MSG_ID_ATTITUDE: "attitude",
+                   mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "local_position"}
+        if not (math.isfinite(param1) and math.isfinite(param2)):
+            return mavlink.MAV_RESULT_DENIED
+        name = streams.get(int(param1))
+        if name is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if param2 == -1:
+            rate = 0.0
+        elif param2 == 0:
+            rate = self._default_rates[name]
+        elif param2 > 0:
+            rate = 1e6 / param2
+            if rate > 400.0 or (name == "heartbeat" and rate < 0.1):
+                return mavlink.MAV_RESULT_DENIED
+        else:
+            return mavlink.MAV_RESULT_DENIED
+        if name == "heartbeat" and rate == 0.0:
+            return mavlink.MAV_RESULT_DENIED        # a vehicle that stops its heartbeat is lost
+        self.telemetry.rates[name] = rate
+        self.telemetry.due.pop(name, None)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _autopilot_version(self):
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        return mavlink.MAVLink_autopilot_version_message(
+            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+            self.sitl.system_id, [0] * 18)
 
     # ------------------------------------------------------------ parameters
     def _load_parameters(self) -> None:

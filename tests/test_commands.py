@@ -1,0 +1,106 @@
+"""Commands through a running octo-autopilot: exactly one COMMAND_ACK each, the
+messages requested, stream intervals, and QGroundControl's first connect steps."""
+
+import math
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot.mavlink_udp import MavlinkUdp
+from conftest import free_udp_ports, start_autopilot, start_sim
+
+
+def collect(gcs, seconds):
+    out = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for msgs, _ in gcs.receive():
+            out.extend(msgs)
+        time.sleep(0.005)
+    return out
+
+
+@pytest.fixture
+def vehicle(procs):
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
+    start_sim(procs, sim_port)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
+    assert fc.wait_for("simulator link up", 10.0), fc.output()
+    yield gcs
+    gcs.close()
+
+
+def command(gcs, cmd, *params, use_int=False):
+    p = list(params) + [0.0] * (7 - len(params))
+    if use_int:
+        gcs.send(M.MAVLink_command_int_message(1, 1, 0, cmd, 0, 0, *p[:4], int(p[4]),
+                                               int(p[5]), p[6]))
+    else:
+        gcs.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+    got = collect(gcs, 0.4)
+    acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+    assert len(acks) == 1, [m.get_type() for m in got]
+    assert acks[0].target_system == 255 and acks[0].target_component == 190
+    return acks[0].result, got
+
+
+def test_autopilot_version_by_request_message_and_capabilities(vehicle):
+    result, got = command(vehicle, M.MAV_CMD_REQUEST_MESSAGE,
+                          M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert result == M.MAV_RESULT_ACCEPTED
+    version = [m for m in got if m.get_type() == "AUTOPILOT_VERSION"]
+    assert len(version) == 1
+    # exactly what is implemented, nothing more (no FTP, no SET_ATTITUDE_TARGET, ...)
+    assert version[0].capabilities == (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                                       | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                                       | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                                       | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    result, got = command(vehicle, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, use_int=True)
+    assert result == M.MAV_RESULT_ACCEPTED
+    assert any(m.get_type() == "AUTOPILOT_VERSION" for m in got)
+
+
+def test_unknown_commands_and_bad_parameters(vehicle):
+    assert command(vehicle, 31999)[0] == M.MAV_RESULT_UNSUPPORTED
+    assert command(vehicle, M.MAV_CMD_REQUEST_MESSAGE, math.nan)[0] == M.MAV_RESULT_DENIED
+    assert command(vehicle, M.MAV_CMD_REQUEST_MESSAGE, 1.5)[0] == M.MAV_RESULT_DENIED
+    assert command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE,
+                   -5.0)[0] == M.MAV_RESULT_DENIED
+    assert command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT,
+                   -1.0)[0] == M.MAV_RESULT_DENIED
+
+
+def test_qgc_connect_steps_are_answered(vehicle):
+    """SPEC §11: AUTOPILOT_VERSION, AVAILABLE_MODES (435), component information (395),
+    the parameter list, the mission download -- each answered, none left to time out."""
+    result, _ = command(vehicle, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert result == M.MAV_RESULT_ACCEPTED
+    assert command(vehicle, M.MAV_CMD_REQUEST_MESSAGE, 435)[0] == M.MAV_RESULT_UNSUPPORTED
+    assert command(vehicle, M.MAV_CMD_REQUEST_MESSAGE, 395)[0] == M.MAV_RESULT_UNSUPPORTED
+    vehicle.send(M.MAVLink_param_request_list_message(1, 1))
+    got = collect(vehicle, 1.0)
+    values = [m for m in got if m.get_type() == "PARAM_VALUE"]
+    assert values and len({m.param_index for m in values}) == values[0].param_count
+    vehicle.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    got = collect(vehicle, 0.5)
+    assert any(m.get_type() == "MISSION_COUNT" for m in got)
+
+
+def test_set_message_interval_changes_the_stream(vehicle):
+    def attitude_rate():
+        got = collect(vehicle, 1.0)
+        return sum(m.get_type() == "ATTITUDE" for m in got)
+
+    assert attitude_rate() > 35                                 # 50 Hz by default
+    result, _ = command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE,
+                        100_000.0)                              # 10 Hz
+    assert result == M.MAV_RESULT_ACCEPTED
+    assert 6 <= attitude_rate() <= 14
+    assert command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE,
+                   -1.0)[0] == M.MAV_RESULT_ACCEPTED
+    assert attitude_rate() == 0
+    assert command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE,
+                   0.0)[0] == M.MAV_RESULT_ACCEPTED             # back to the default
+    assert attitude_rate() > 35
