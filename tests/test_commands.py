@@ -5,10 +5,10 @@ import math
 import time
 
 import pytest
+from conftest import free_udp_ports, start_autopilot, start_sim
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot.mavlink_udp import MavlinkUdp
-from conftest import free_udp_ports, start_autopilot, start_sim
 
 
 def collect(gcs, seconds):
