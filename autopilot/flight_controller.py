@@ -27,7 +27,8 @@ sequence).  Every COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK:
 ``REQUEST_MESSAGE`` (AUTOPILOT_VERSION, HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED,
 MISSION_CURRENT; the message follows the ACK), ``REQUEST_AUTOPILOT_CAPABILITIES`` and
 ``SET_MESSAGE_INTERVAL`` (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED) are served; bad
-parameters are ``DENIED``; every other command is ``UNSUPPORTED`` for now.
+parameters are ``DENIED``; every other command is ``UNSUPPORTED`` for now.  MAVLink
+FTP requests are answered with a NAK (``UnknownCommand``): clients fall back at once.
 
 Missions: the mission protocol of :mod:`autopilot.mission` (upload, download,
 clear, set current) on the link a transfer came from.  Flying a mission is not
@@ -103,6 +104,24 @@ _MISSION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT)
 _PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
+
+
+FTP_OPCODE_NAK = 129
+FTP_ERROR_UNKNOWN_COMMAND = 7
+
+
+def ftp_nak(msg):
+    """MAVLink FTP is not implemented: every request gets a NAK (``UnknownCommand``), so that
+    clients (MAVProxy fetching parameters) fall back at once instead of retrying."""
+    req = bytes(msg.payload)
+    seq = (int.from_bytes(req[0:2], "little") + 1) & 0xFFFF
+    session = req[2] if len(req) > 2 else 0
+    req_opcode = req[3] if len(req) > 3 else 0
+    header = (seq.to_bytes(2, "little") + bytes([session, FTP_OPCODE_NAK, 1, req_opcode, 0, 0])
+              + bytes(4))
+    payload = header + bytes([FTP_ERROR_UNKNOWN_COMMAND])
+    return mavlink.MAVLink_file_transfer_protocol_message(
+        0, msg.get_srcSystem(), msg.get_srcComponent(), list(payload + bytes(251 - len(payload))))
 
 
 @dataclass
@@ -466,6 +485,10 @@ class FlightController:
                 link.send(mavlink.MAVLink_command_ack_message(
                     msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
                     *extra)
+        elif mid == mavlink.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            if msg.target_system in (0, self.sitl.system_id) and \
+                    msg.target_component in (0, self.sitl.component_id):
+                link.send(ftp_nak(msg))
         elif mid in _MISSION_MESSAGES:
             replies = self.missions.handle(msg, time.monotonic())
             if self.missions.busy:

@@ -104,3 +104,18 @@ def test_set_message_interval_changes_the_stream(vehicle):
     assert command(vehicle, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE,
                    0.0)[0] == M.MAV_RESULT_ACCEPTED             # back to the default
     assert attitude_rate() > 35
+
+
+def test_mavlink_ftp_is_refused_at_once(vehicle):
+    """MAVProxy asks for the parameters over FTP first and retries for ~11 s unless the
+    vehicle NAKs: an OpenFileRO gets a NAK naming the request."""
+    path = b"@PARAM/param.pck"
+    req = (7).to_bytes(2, "little") + bytes([0, 4, len(path), 0, 0, 0]) + bytes(4) + path
+    vehicle.send(M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(req.ljust(251, b"\0"))))
+    got = [m for m in collect(vehicle, 0.5) if m.get_type() == "FILE_TRANSFER_PROTOCOL"]
+    assert len(got) == 1
+    reply = bytes(got[0].payload)
+    assert int.from_bytes(reply[0:2], "little") == 8         # sequence answered
+    assert reply[3] == 129 and reply[5] == 4                  # NAK of OpenFileRO
+    assert reply[4] == 1 and reply[12] == 7                   # one byte: UnknownCommand
+    assert got[0].target_system == 255
