@@ -96,3 +96,18 @@ def start_autopilot(procs, sim_port, gcs_local, gcs_remote, *extra):
               "--gcs-ports", f"{gcs_local}:{gcs_remote}", *extra])
     procs.append(p)
     return p
+
+
+@pytest.fixture
+def vehicle(procs):
+    """A disarmed octo-autopilot beside an octo-sim, and a GCS link to it (system 255,
+    component 190) bound where the vehicle's GCS link sends."""
+    from autopilot.mavlink_udp import MavlinkUdp
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
+    start_sim(procs, sim_port)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
+    assert fc.wait_for("simulator link up", 10.0), fc.output()
+    gcs.autopilot = fc
+    yield gcs
+    gcs.close()

@@ -4,11 +4,7 @@ messages requested, stream intervals, and QGroundControl's first connect steps."
 import math
 import time
 
-import pytest
-from conftest import free_udp_ports, start_autopilot, start_sim
 from pymavlink.dialects.v20 import ardupilotmega as M
-
-from autopilot.mavlink_udp import MavlinkUdp
 
 
 def collect(gcs, seconds):
@@ -19,17 +15,6 @@ def collect(gcs, seconds):
             out.extend(msgs)
         time.sleep(0.005)
     return out
-
-
-@pytest.fixture
-def vehicle(procs):
-    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
-    gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
-    start_sim(procs, sim_port)
-    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
-    assert fc.wait_for("simulator link up", 10.0), fc.output()
-    yield gcs
-    gcs.close()
 
 
 def command(gcs, cmd, *params, use_int=False):

@@ -3,10 +3,7 @@
 import math
 import time
 
-from conftest import free_udp_ports, start_autopilot, start_sim
 from pymavlink.dialects.v20 import ardupilotmega as M
-
-from autopilot.mavlink_udp import MavlinkUdp
 
 HOME = (473977420, 85455940)
 
@@ -28,12 +25,8 @@ def waypoint(seq, dx=0, z=10.0, command=M.MAV_CMD_NAV_WAYPOINT):
                                               HOME[0] + dx, HOME[1], z, 0)
 
 
-def test_upload_download_clear_through_the_flight_controller(procs):
-    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
-    gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
-    start_sim(procs, sim_port)
-    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
-    assert fc.wait_for("GCS links", 10.0), fc.output()
+def test_upload_download_clear_through_the_flight_controller(vehicle):
+    gcs = vehicle
     wait_for(gcs, "HEARTBEAT", 5.0)
     items = [waypoint(0, command=M.MAV_CMD_NAV_TAKEOFF, z=5.0), waypoint(1, 400), waypoint(2, 800)]
     gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
@@ -64,5 +57,4 @@ def test_upload_download_clear_through_the_flight_controller(procs):
     assert wait_for(gcs, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     gcs.send(M.MAVLink_mission_request_list_message(1, 1, 0))
     assert wait_for(gcs, "MISSION_COUNT").count == 0
-    assert fc.p.poll() is None
-    gcs.close()
+    assert gcs.autopilot.p.poll() is None
