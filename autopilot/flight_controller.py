@@ -26,7 +26,9 @@ error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
 sequence).  Every COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK:
 ``REQUEST_MESSAGE`` (AUTOPILOT_VERSION, HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED,
 MISSION_CURRENT; the message follows the ACK), ``REQUEST_AUTOPILOT_CAPABILITIES`` and
-``SET_MESSAGE_INTERVAL`` (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED) are served; bad
+``SET_MESSAGE_INTERVAL`` (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED) and
+``COMPONENT_ARM_DISARM`` (pre-arm checks; without a scenario the armed vehicle holds
+where it is; disarming in the air needs param2 = 21196) are served; bad
 parameters are ``DENIED``; every other command is ``UNSUPPORTED`` for now.  MAVLink
 FTP requests are answered with a NAK (``UnknownCommand``): clients fall back at once.
 
@@ -89,6 +91,9 @@ from autopilot.mission import MissionServer
 from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
 from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
+
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming or disarming (MAVLink)
+FORCE_ARM_DISARM = 21196
 
 #: AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | type
 #: (type 0 = development), the package version 0.1.0.
@@ -511,7 +516,45 @@ class FlightController:
             return mavlink.MAV_RESULT_ACCEPTED, [self._autopilot_version()]
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_message_interval(msg.param1, msg.param2), []
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm_disarm(msg.param1, msg.param2), []
         return mavlink.MAV_RESULT_UNSUPPORTED, []
+
+    def _arm_disarm(self, param1: float, param2: float) -> int:
+        """``MAV_CMD_COMPONENT_ARM_DISARM``: param1 1 arm, 0 disarm; param2 21196 forces.
+        Arming runs the pre-arm checks (a refusal says why, in a STATUSTEXT); without a
+        scenario the armed vehicle holds where it is.  Disarming in the air needs the
+        force value."""
+        forced = math.isfinite(param2) and int(param2) == FORCE_ARM_DISARM
+        if param1 == 1.0:
+            if self.armed:
+                return mavlink.MAV_RESULT_ACCEPTED
+            if self.scenario is not None:
+                self.say("arming refused: a scenario arms by itself", mavlink.MAV_SEVERITY_WARNING)
+                return mavlink.MAV_RESULT_DENIED
+            self._last_refusal = -math.inf          # a command always gets its reason
+            return mavlink.MAV_RESULT_ACCEPTED if self.try_arm() else mavlink.MAV_RESULT_DENIED
+        if param1 == 0.0:
+            if not self.armed:
+                return mavlink.MAV_RESULT_ACCEPTED
+            if not (forced or self.landed()):
+                self.say("disarm refused: in flight (force with param2 21196)",
+                         mavlink.MAV_SEVERITY_WARNING)
+                return mavlink.MAV_RESULT_DENIED
+            self.armed = False
+            self.send_controls((0.0,) * 8, False)
+            self.say("disarmed" + (" (forced)" if forced else ""))
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_DENIED
+
+    def landed(self) -> bool:
+        """On the ground where the flight started, not moving (a first land detector:
+        within 0.2 m of the arming altitude, slower than 0.3 m/s)."""
+        s = self.sample
+        if s is None or not self.armed:
+            return True
+        x = s.state
+        return (abs(x[2] - self._hold.z) < 0.2 and math.hypot(x[6], x[7], x[8]) < 0.3)
 
     def _message_now(self, msg_id: int):
         """The message ``msg_id`` as it would be sent now (None: not one we send)."""

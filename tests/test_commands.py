@@ -104,3 +104,55 @@ def test_mavlink_ftp_is_refused_at_once(vehicle):
     assert reply[3] == 129 and reply[5] == 4                  # NAK of OpenFileRO
     assert reply[4] == 1 and reply[12] == 7                   # one byte: UnknownCommand
     assert got[0].target_system == 255
+
+
+def test_arm_hold_and_disarm_by_command(vehicle):
+    result, got = command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert result == M.MAV_RESULT_ACCEPTED
+    assert vehicle.autopilot.wait_for("armed, holding", 2.0)
+    beats = [m for m in collect(vehicle, 2.5) if m.get_type() == "HEARTBEAT"]
+    assert beats and beats[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert beats[-1].system_status == M.MAV_STATE_ACTIVE
+    positions = [m for m in collect(vehicle, 1.0) if m.get_type() == "LOCAL_POSITION_NED"]
+    assert positions and all(abs(p.z) < 0.1 and abs(p.x) < 0.1 for p in positions)  # it holds
+    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)[0] == M.MAV_RESULT_ACCEPTED
+    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 7.0)[0] == M.MAV_RESULT_DENIED
+    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)[0] == M.MAV_RESULT_ACCEPTED
+    beats = [m for m in collect(vehicle, 1.2) if m.get_type() == "HEARTBEAT"]
+    assert beats and not beats[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_arming_is_refused_with_a_reason_while_the_simulator_is_silent(procs):
+    from conftest import free_udp_ports, start_autopilot
+
+    from autopilot.mavlink_udp import MavlinkUdp
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
+    assert fc.wait_for("GCS links", 10.0)
+    result, got = command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert result == M.MAV_RESULT_DENIED
+    texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]
+    assert any("arming refused: no state from the simulator" in t for t in texts), texts
+    gcs.close()
+
+
+def test_disarm_in_the_air_needs_force():
+    """In process (no flight needed): armed 5 m above where it armed, a plain disarm is
+    refused and a forced one accepted."""
+    from conftest import free_udp_ports
+
+    from autopilot import hil
+    from autopilot.config import load_params, load_sitl
+    from autopilot.flight_controller import FlightController
+    from autopilot.scenario import Reference
+    (gcs_local,) = free_udp_ports(1)
+    fc = FlightController(load_params(), load_sitl(), gcs_ports=[(gcs_local, "127.0.0.1", 9)],
+                          out=lambda *a, **k: None)
+    fc.sample = hil.StateSample(0, (0.0, 0.0, -5.0) + (0.0,) * 9, (225.0,) * 8, 0, 0, 0,
+                                (0, 0, -9.8))
+    fc.armed = True
+    fc._hold = Reference(0.0, 0.0, 0.0, 0.0)
+    assert not fc.landed()
+    assert fc._arm_disarm(0.0, 0.0) == M.MAV_RESULT_DENIED and fc.armed
+    assert fc._arm_disarm(0.0, float(21196)) == M.MAV_RESULT_ACCEPTED and not fc.armed
