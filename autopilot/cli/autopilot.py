@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-local-port", type=port_arg, default=0, metavar="PORT",
                     help="local port of the simulator link (default: any free one)")
     ap.add_argument("--gcs-ports", metavar="LOCAL:REMOTE,...", type=parse_gcs_ports,
-                    help="GCS links (default 18570:14550,14580:14540; '' for none)")
+                    help="GCS links (default: gcs_links of params/sitl.yaml; '' for none)")
     ap.add_argument("--bind", default="127.0.0.1", type=host_arg,
                     help="local address of every link (default loopback)")
     ap.add_argument("--param-file", metavar="FILE",
