@@ -53,12 +53,18 @@ class FaultEvent:
 
 @dataclass(frozen=True)
 class Reference:
-    """Position demand (NED, m) and heading demand (rad)."""
+    """Position demand (NED, m), heading demand (rad), and the horizontal velocity and
+    acceleration the position demand moves with (NED, m/s and m/s^2; 0 for a fixed
+    point, as every scenario's)."""
 
     x: float
     y: float
     z: float
     psi: float
+    vx: float = 0.0
+    vy: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0
 
 
 class ReferenceSchedule:

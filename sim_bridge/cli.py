@@ -66,6 +66,10 @@ def _run_parser(sub) -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=positive_arg, metavar="S",
                     help="stop when simulation time reaches S seconds (default: run until "
                          "stopped)")
+    ap.add_argument("--start", choices=("ground", "hover"),
+                    help="start resting on the ground with the rotors stopped, or hovering "
+                         "(default: ground without a scenario on a profile with ground, "
+                         "else hover)")
     ap.add_argument("--stats-json", metavar="FILE", help="write the counters here at exit")
     return ap
 
@@ -100,7 +104,10 @@ def run_simulator(args, parser) -> int:
     try:
         sim = Simulator(params, sitl, scenario=scenario, seed=args.seed, bind=bind, port=port,
                         lockstep=args.lockstep, speedup=speedup, duration_s=args.duration,
-                        stats_json=args.stats_json)
+                        stats_json=args.stats_json, start=args.start)
+    except ValueError as exc:
+        print(f"error: --start: {exc}", file=sys.stderr, flush=True)
+        return 2
     except OSError as exc:
         print(f"error: cannot listen on {bind}:{port}: {exc.strerror or exc}",
               file=sys.stderr, flush=True)

@@ -25,7 +25,10 @@ Link
 
 Plant and start
     The plant starts at the scenario's initial position (else the origin) with
-    every rotor at the hover speed, seeded with ``--seed``, else the scenario's
+    every rotor at the hover speed (``--start hover``; the default with a scenario or a
+    profile without ground), or resting on the ground with the rotors stopped
+    (``--start ground``; the default without a scenario on a profile with ground, for
+    flights driven from a ground station), seeded with ``--seed``, else the scenario's
     seed, else ``plant.seed`` -- exactly as ``octo-sim offline``.  ``--twin`` flies
     the scenario's fault-free twin (same seed, no faults).  Simulation
     time is frozen at 0 until the first armed actuator command: the flight starts
@@ -147,6 +150,11 @@ class SimCounters:
     faults_applied: int = 0
 
 
+#: How the plant starts: resting on the ground with the rotors stopped, or hovering with
+#: every rotor at the hover speed (the paper's start, and every scenario's).
+START_CONDITIONS = ("ground", "hover")
+
+
 class Simulator:
     """The simulator loop; :meth:`run` until stopped, or drive the small methods."""
 
@@ -154,7 +162,8 @@ class Simulator:
                  seed: int | None = None, bind: str | None = None, port: int | None = None,
                  lockstep: bool = False, speedup: float | None = 1.0,
                  duration_s: float | None = None, stats_json: str | Path | None = None,
-                 clock_ns=time.monotonic_ns, sleep=time.sleep, out=None):
+                 start: str | None = None, clock_ns=time.monotonic_ns, sleep=time.sleep,
+                 out=None):
         self.params = params
         self.sitl = sitl
         self.scenario = scenario
@@ -170,8 +179,16 @@ class Simulator:
             seed = scenario.seed if scenario is not None else params.plant.seed
         self.seed = seed
         position = scenario.initial_position if scenario is not None else (0.0, 0.0, 0.0)
+        if start is None:
+            start = "ground" if scenario is None and params.plant.ground else "hover"
+        if start not in START_CONDITIONS:
+            raise ValueError(f"start must be one of {START_CONDITIONS}, got {start!r}")
+        if start == "ground" and not params.plant.ground:
+            raise ValueError(f"profile {params.profile.name} has no ground to start on")
+        self.start_condition = start
         self.plant = OctorotorPlant(params.plant_vehicle, params.plant, seed,
-                                    initial_position=position)
+                                    initial_position=position,
+                                    initial_rotor_speed=0.0 if start == "ground" else None)
         self.omega_max = float(params.vehicle.omega_max)
         self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
         self.pending_faults = list(scenario.faults) if scenario is not None else []

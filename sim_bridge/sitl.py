@@ -142,12 +142,19 @@ def pin_cpus(controller_pid: int, simulator_pid: int) -> None:
         pass          # a process already gone is reported by the supervision loop
 
 
+#: The profile of a flight flown from a ground station (no scenario): it has a ground,
+#: and the simulator starts resting on it with the rotors stopped.
+GCS_PROFILE = "realistic"
+
+
 class Sitl:
     def __init__(self, args):
         self.args = args
         self.sitl = load_sitl(args.params)
         self.scenario = load_scenario(args.scenario, args.params) if args.scenario else None
-        self.profile = args.profile or (self.scenario.profile if self.scenario else "paper")
+        # without a scenario: a flight from the ground, on the realistic plant
+        self.profile = args.profile or (self.scenario.profile if self.scenario
+                                        else GCS_PROFILE)
         self.params = load_params(args.params, profile=self.profile)
         off = args.port_offset
         self.sim_port = self.sitl.sim.port + off
@@ -284,7 +291,8 @@ def main(argv=None) -> int:
     ap = OneLineParser(prog="octo-sitl", description=main.__doc__)
     ap.add_argument("--scenario", help="fly this scenario (e.g. paper/r2468); without it the "
                                        "vehicle waits for a ground station")
-    ap.add_argument("--profile", help="plant profile (default: the scenario's, else paper)")
+    ap.add_argument("--profile", help="plant profile (default: the scenario's, else "
+                                      f"{GCS_PROFILE})")
     ap.add_argument("--seed", type=seed_arg, help="seed for gusts and noise")
     ap.add_argument("--params", metavar="DIR", help="parameter directory (default: shipped)")
     ap.add_argument("--lockstep", action="store_true",

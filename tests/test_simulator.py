@@ -238,7 +238,7 @@ def test_lockstep_reproduces_the_in_process_measurement_stream(start_sim, peer_f
     """Same seed, same commands: the ESC readings are the in-process plant's draws."""
     params = load_params(profile="realistic")
     sim = start_sim("--lockstep", "--speedup", "max", "--profile", "realistic",
-                    "--seed", "3")
+                    "--seed", "3", "--start", "hover")
     peer = peer_for(sim)
     plant = OctorotorPlant(params.plant_vehicle, params.plant, 3)
     decoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -256,6 +256,22 @@ def test_lockstep_reproduces_the_in_process_measurement_stream(start_sim, peer_f
         plant.advance(sent.omega_cmd, params.controller.period_s)
         state = peer.state()
         assert state is not None and state.time_usec == (k + 1) * PERIOD_US
+
+
+def test_without_a_scenario_a_profile_with_ground_starts_resting_with_rotors_stopped(
+        start_sim, peer_for):
+    sim = start_sim("--lockstep", "--profile", "realistic")
+    state = connect(peer_for(sim))
+    noise = load_params(profile="realistic").plant.rotor_speed_noise_std
+    assert max(state.omega) < 5 * noise          # stopped, read through the sensor noise
+    assert state.state[2] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_ground_start_on_a_profile_without_ground_is_refused():
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge.cli", "run", "--profile", "paper",
+                           "--start", "ground"], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert "has no ground" in proc.stderr
 
 
 def test_hostile_input_is_ignored(start_sim, peer_for, tmp_path):

@@ -94,8 +94,9 @@ class FlightCore:
         ``omega_meas`` the rotor speeds measured since the last period (None: none new),
         ``meas_dt`` the time since the previous measurement (default ``dt``)."""
         w = self.effectiveness(omega_meas, dt if meas_dt is None else meas_dt)
-        phi_c, theta_c = attitude_demand(ref.x - state[0], ref.y - state[1], state[6],
-                                         state[7], state[5], self.params.position, self._g)
+        phi_c, theta_c = attitude_demand(ref.x - state[0], ref.y - state[1],
+                                         state[6] - ref.vx, state[7] - ref.vy, state[5],
+                                         self.params.position, self._g, ref.ax, ref.ay)
         x = self._design_state(state, ref.psi)
         Y_c = self._Y_c
         Y_c[:] = (ref.z, phi_c, theta_c, ref.psi)

@@ -1,0 +1,808 @@
+"""Navigation: what the flight modes fly, as a moving position demand for the core.
+
+The paper's controller (the x-y PD and the sliding-mode inner loop of
+:mod:`autopilot.control`) does the flying in every mode; this module only decides
+where the position demand is at each instant.  It is pure: the flight controller
+passes the time, the vehicle state and the requests it receives, and applies the
+:class:`autopilot.scenario.Reference` (or ``None``: motors stopped on the ground)
+and the :class:`NavEvent` list each step returns.  No sockets, clocks or globals.
+
+Guidance.  Every motion is a straight :class:`Segment` from where the demand is to
+where it should go, with a trapezoidal speed profile: it accelerates at
+``MPC_ACC_HOR`` to the leg's speed (``MPC_XY_CRUISE`` horizontally,
+``MPC_Z_VEL_MAX_UP`` / ``MPC_Z_VEL_MAX_DN`` vertically, whichever binds), cruises and
+brakes to rest at the end.  The demand carries the segment's velocity and
+acceleration, which the position loop uses as its velocity reference (the D term acts
+on ``v - v_ref``) and as a tilt feedforward, so the vehicle flies on the demand
+instead of trailing it.  The paper's attitude loop is slow (its slowest poles are at
+about 1.8 rad/s), so the default acceleration is a gentle 1 m/s^2: at 2 m/s^2 a 10 m
+leg overshoots by 1.1 m, at 1 m/s^2 by 0.4 m.  A demand in motion is
+first braked to rest along its own direction before a new segment starts, so the
+demand never jumps.  The vehicle comes to rest at each waypoint.
+
+Modes (PX4's, :mod:`autopilot.modes`):
+
+- POSCTL and AUTO.LOITER hold the point where the demand comes to rest; on the
+  ground they keep the motors stopped.  With no sticks, POSCTL is a position hold.
+- ALTCTL holds the altitude and damps the horizontal velocity to zero, letting the
+  vehicle drift (the horizontal demand follows the vehicle).
+- AUTO.TAKEOFF climbs vertically at ``MPC_TKO_SPEED`` to ``MIS_TAKEOFF_ALT`` above
+  home (or the commanded altitude), then switches to AUTO.LOITER.
+- AUTO.LAND descends at ``MPC_Z_VEL_MAX_DN`` down to 5 m above home, then at
+  ``MPC_LAND_SPEED``.  Touchdown is declared when the vehicle has been still for
+  1 s with the demand at least 0.3 m below it (it rests on something) or at or
+  below home altitude; the motors stop then and the vehicle disarms
+  ``COM_DISARM_LAND`` seconds later.
+- AUTO.RTL climbs to ``RTL_RETURN_ALT`` above home if lower, flies home at cruise
+  speed and lands.
+- AUTO.MISSION flies the uploaded items in order (see :meth:`Navigator._item_plan`);
+  after the last one it holds (AUTO.LOITER) or, after a landing, disarms.  Started
+  on the ground, a mission that does not begin with a takeoff item takes off to
+  ``MIS_TAKEOFF_ALT`` first.
+- OFFBOARD follows the latest :class:`OffboardSetpoint` (position, velocity or both;
+  a velocity alone moves the demand at that velocity).  Entering it needs a setpoint
+  younger than ``COM_OF_LOSS_T``; when they stop for that long the failsafe
+  ``COM_OBL_RC_ACT`` takes over.
+
+Armed on the ground (all rotors stopped at arming), the vehicle idles with the
+motors stopped until a mode or command makes it take off; it disarms by itself
+after ``COM_DISARM_PRFLT`` seconds of that (PX4's behaviour).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot import hil, modes
+from autopilot.mission import MissionItem
+from autopilot.scenario import Reference
+
+M = mavlink
+ON_GROUND = M.MAV_LANDED_STATE_ON_GROUND
+IN_AIR = M.MAV_LANDED_STATE_IN_AIR
+TAKING_OFF = M.MAV_LANDED_STATE_TAKEOFF
+LANDING = M.MAV_LANDED_STATE_LANDING
+
+LAND_FAST_ABOVE_M = 5.0        # AUTO.LAND descends at MPC_Z_VEL_MAX_DN above this height
+TOUCHDOWN_STILL_S = 1.0        # still this long to declare touchdown ...
+TOUCHDOWN_SPEED = 0.15         # ... below this speed (m/s)
+TOUCHDOWN_RESISTED_M = 0.3     # ... with the demand this far below the vehicle
+LAND_FLOOR_M = 1.0             # the landing demand stops this far below home altitude
+IN_AIR_ABOVE_M = 0.5           # a takeoff is in the air above this height
+
+
+@dataclass(frozen=True)
+class NavParams:
+    """The navigation settings (the PX4 parameters of the same meaning in brackets)."""
+
+    cruise_speed: float = 5.0          # MPC_XY_CRUISE, m/s
+    climb_speed: float = 3.0           # MPC_Z_VEL_MAX_UP, m/s
+    descent_speed: float = 1.0         # MPC_Z_VEL_MAX_DN, m/s
+    land_speed: float = 0.7            # MPC_LAND_SPEED, m/s
+    takeoff_speed: float = 1.5         # MPC_TKO_SPEED, m/s
+    accel: float = 1.0                 # MPC_ACC_HOR, m/s^2 (along every segment)
+    takeoff_alt: float = 2.5           # MIS_TAKEOFF_ALT, m above home
+    rtl_alt: float = 30.0              # RTL_RETURN_ALT, m above home
+    acceptance_radius: float = 2.0     # NAV_ACC_RAD, m (horizontal)
+    altitude_radius: float = 0.8       # NAV_MC_ALT_RAD, m
+    disarm_land_s: float = 2.0         # COM_DISARM_LAND, s
+    disarm_preflight_s: float = 10.0   # COM_DISARM_PRFLT, s
+    offboard_loss_s: float = 1.0       # COM_OF_LOSS_T, s
+    offboard_loss_action: int = 0      # COM_OBL_RC_ACT: 0 position, 3 return, 4 land, 5 hold
+
+
+@dataclass(frozen=True)
+class NavEvent:
+    """Something the flight controller reports or acts on.
+
+    kinds: ``mode`` (value: the new FlightMode, text: why), ``reached`` (value: the
+    mission seq), ``current`` (value: the mission seq now flown), ``mission_complete``,
+    ``landed``, ``in_air``, ``disarm`` (text: why), ``say`` (text, value: severity)."""
+
+    kind: str
+    value: object = None
+    text: str = ""
+
+
+@dataclass(frozen=True)
+class OffboardSetpoint:
+    """One SET_POSITION_TARGET_LOCAL_NED, in the local NED frame (None: not given)."""
+
+    t: float
+    position: tuple | None = None
+    velocity: tuple | None = None
+    yaw: float | None = None
+    yaw_rate: float | None = None
+
+
+class Segment:
+    """A straight move of the demand from ``start`` to ``end`` beginning at ``t0``: a
+    trapezoidal speed profile (initial speed ``v0`` along the line, top speed ``v_max``,
+    acceleration ``accel``), ending at rest."""
+
+    def __init__(self, start, end, t0: float, v_max: float, accel: float, v0: float = 0.0):
+        self.start = tuple(float(v) for v in start)
+        self.end = tuple(float(v) for v in end)
+        self.t0 = t0
+        d = [e - s for s, e in zip(self.start, self.end)]
+        self.length = math.sqrt(sum(c * c for c in d))
+        self.u = tuple(c / self.length for c in d) if self.length > 1e-9 else (0.0, 0.0, 0.0)
+        a = accel
+        v0 = max(0.0, v0)
+        vp = max(v_max, v0)
+        a_dec = a
+        if self.length <= 1e-9:
+            vp = v0 = 0.0
+        elif (vp * vp - v0 * v0) / (2 * a) + vp * vp / (2 * a) > self.length:
+            vp = math.sqrt((2 * a * self.length + v0 * v0) / 2)
+            if vp < v0:                       # cannot stop in time at accel: brake harder
+                vp = v0
+                a_dec = v0 * v0 / (2 * self.length)
+        self._v0, self._vp, self._a, self._a_dec = v0, vp, a, a_dec
+        self._t1 = (vp - v0) / a
+        self._d1 = (vp * vp - v0 * v0) / (2 * a)
+        self._t3 = vp / a_dec if vp > 0 else 0.0
+        d3 = vp * vp / (2 * a_dec) if vp > 0 else 0.0
+        d2 = max(0.0, self.length - self._d1 - d3)
+        self._t2 = d2 / vp if vp > 0 else 0.0
+        self._d2 = d2
+        self.duration = self._t1 + self._t2 + self._t3
+
+    def progress(self, t: float) -> tuple[float, float, float]:
+        """Distance along the line, speed and acceleration at time ``t``."""
+        tau = t - self.t0
+        if tau <= 0.0:
+            return 0.0, self._v0, 0.0
+        if tau < self._t1:
+            return (self._v0 * tau + 0.5 * self._a * tau * tau, self._v0 + self._a * tau,
+                    self._a)
+        tau -= self._t1
+        if tau < self._t2:
+            return self._d1 + self._vp * tau, self._vp, 0.0
+        tau -= self._t2
+        if tau < self._t3:
+            s = self._d1 + self._d2 + self._vp * tau - 0.5 * self._a_dec * tau * tau
+            return min(s, self.length), max(0.0, self._vp - self._a_dec * tau), -self._a_dec
+        return self.length, 0.0, 0.0
+
+    def at(self, t: float) -> tuple[tuple, tuple, tuple, bool]:
+        """Position, velocity, acceleration and whether the segment is over, at ``t``."""
+        s, v, a = self.progress(t)
+        pos = tuple(p + s * u for p, u in zip(self.start, self.u))
+        return (pos, tuple(v * u for u in self.u), tuple(a * u for u in self.u),
+                t - self.t0 >= self.duration)
+
+
+def leg_speed(direction, params: NavParams, horizontal: float | None = None,
+              vertical_up: float | None = None) -> float:
+    """The speed along ``direction`` (unit NED vector) that keeps the horizontal part within
+    the cruise speed (or ``horizontal``) and the vertical part within the climb or descent
+    limit (or ``vertical_up`` for a climb)."""
+    h = math.hypot(direction[0], direction[1])
+    vz = direction[2]
+    limits = []
+    if h > 1e-9:
+        limits.append((horizontal or params.cruise_speed) / h)
+    if abs(vz) > 1e-9:
+        up = vertical_up or params.climb_speed
+        limits.append((up if vz < 0 else params.descent_speed) / abs(vz))
+    return min(limits) if limits else params.cruise_speed
+
+
+# ------------------------------------------------------------------- phases
+class _Phase:
+    """One step of a plan.  ``start`` is called once, when it becomes the active phase."""
+
+    flying = True          # False: motors stopped on the ground
+    done = False
+
+    def start(self, nav: Navigator, t: float, x) -> None:
+        pass
+
+    def step(self, nav: Navigator, t: float, x) -> Reference | None:
+        raise NotImplementedError
+
+
+class _Idle(_Phase):
+    flying = False
+
+    def step(self, nav, t, x):
+        return None
+
+
+class _Hold(_Phase):
+    """Hold the demand where it is (``duration`` None: for ever)."""
+
+    def __init__(self, duration: float | None = None, seq: int | None = None):
+        self.duration = duration
+        self.seq = seq
+
+    def start(self, nav, t, x):
+        self.t0 = t
+        self.point = nav.sp_position()
+
+    def step(self, nav, t, x):
+        if self.duration is not None and t - self.t0 >= self.duration:
+            self.done = True
+        return nav.demand(self.point, (0.0, 0.0, 0.0))
+
+
+class _Move(_Phase):
+    """Move the demand along a segment to ``target`` (NED; None components: keep), then
+    wait until the vehicle is within the acceptance radii when ``accept`` is set."""
+
+    def __init__(self, target, accept: tuple | None = None, speed: float | None = None,
+                 vertical_up: float | None = None, seq: int | None = None,
+                 psi: float | None = None):
+        self.target = target
+        self.accept = accept
+        self.speed = speed
+        self.vertical_up = vertical_up
+        self.seq = seq
+        self.psi = psi
+
+    def start(self, nav, t, x):
+        p = nav.sp_position()
+        end = tuple(p[i] if self.target[i] is None else self.target[i] for i in range(3))
+        seg = Segment(p, end, t, 1.0, 1.0)
+        v = leg_speed(seg.u, nav.params, self.speed or nav.cruise_speed, self.vertical_up)
+        self.segment = Segment(p, end, t, v, nav.params.accel)
+        if self.psi is not None:
+            nav.psi = self.psi
+
+    def step(self, nav, t, x):
+        pos, vel, acc, over = self.segment.at(t)
+        if over:
+            if self.accept is None:
+                self.done = True
+            else:
+                horizontal, vertical = self.accept
+                end = self.segment.end
+                self.done = (math.hypot(x[0] - end[0], x[1] - end[1]) <= horizontal
+                             and abs(x[2] - end[2]) <= vertical)
+        return nav.demand(pos, vel, acc)
+
+
+class _Brake(_Phase):
+    """Bring a moving demand to rest along its own direction at the acceleration limit."""
+
+    def start(self, nav, t, x):
+        p, v = nav.sp_position(), nav.sp_velocity()
+        speed = math.sqrt(sum(c * c for c in v))
+        if speed < 1e-6:
+            self.segment = None
+            return
+        stop = speed * speed / (2 * nav.params.accel)
+        end = tuple(pi + vi / speed * stop for pi, vi in zip(p, v))
+        self.segment = Segment(p, end, t, speed, nav.params.accel, v0=speed)
+
+    def step(self, nav, t, x):
+        if self.segment is None:
+            self.done = True
+            return nav.demand(nav.sp_position(), (0.0, 0.0, 0.0))
+        pos, vel, acc, over = self.segment.at(t)
+        self.done = over
+        return nav.demand(pos, vel, acc)
+
+
+class _Takeoff(_Phase):
+    """Climb vertically to ``z`` (NED) at the takeoff speed."""
+
+    def __init__(self, z: float, seq: int | None = None):
+        self.z = z
+        self.seq = seq
+
+    def start(self, nav, t, x):
+        p = nav.sp_position()
+        if nav.landed_state == ON_GROUND:
+            p = (x[0], x[1], x[2])           # from where the vehicle rests
+            nav.set_sp(p, (0.0, 0.0, 0.0))
+            nav.set_landed(TAKING_OFF)
+        self.move = _Move((p[0], p[1], self.z), accept=(math.inf, nav.params.altitude_radius),
+                          vertical_up=nav.params.takeoff_speed)
+        self.move.start(nav, t, x)
+
+    def step(self, nav, t, x):
+        ref = self.move.step(nav, t, x)
+        if nav.landed_state == TAKING_OFF and nav.height(x) > IN_AIR_ABOVE_M:
+            nav.set_landed(IN_AIR)
+        if self.move.done:
+            if nav.landed_state == TAKING_OFF:
+                nav.set_landed(IN_AIR)
+            self.done = True
+        return ref
+
+
+class _Land(_Phase):
+    """Descend until touchdown, then stop the motors."""
+
+    def __init__(self, seq: int | None = None):
+        self.seq = seq
+
+    def start(self, nav, t, x):
+        self.t_prev = t
+        self.still_since = None
+        self.touched = False
+        nav.set_landed(LANDING)
+
+    def step(self, nav, t, x):
+        if self.touched:
+            return None
+        dt = max(0.0, t - self.t_prev)
+        self.t_prev = t
+        p = list(nav.sp_position())
+        height = nav.height_of(p[2])
+        rate = nav.params.descent_speed if height > LAND_FAST_ABOVE_M else nav.params.land_speed
+        floor = nav.home[2] + LAND_FLOOR_M
+        p[2] = min(p[2] + rate * dt, floor)
+        vz = rate if p[2] < floor else 0.0
+        speed = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2)
+        resting = (p[2] - x[2] >= TOUCHDOWN_RESISTED_M or nav.height(x) <= 0.0)
+        if speed < TOUCHDOWN_SPEED and resting:
+            if self.still_since is None:
+                self.still_since = t
+            elif t - self.still_since >= TOUCHDOWN_STILL_S:
+                self.touched = self.done = True
+                nav.touchdown(t, x)
+                return None
+        else:
+            self.still_since = None
+        return nav.demand(tuple(p), (0.0, 0.0, vz))
+
+
+class _Follow(_Phase):
+    """ALTCTL: hold the altitude, damp the horizontal velocity (the horizontal demand is
+    where the vehicle is)."""
+
+    def start(self, nav, t, x):
+        self.z = nav.sp_position()[2]
+
+    def step(self, nav, t, x):
+        return nav.demand((x[0], x[1], self.z), (0.0, 0.0, 0.0))
+
+
+class _Offboard(_Phase):
+    def start(self, nav, t, x):
+        self.t_prev = t
+
+    def step(self, nav, t, x):
+        sp = nav.offboard
+        dt = max(0.0, t - self.t_prev)
+        self.t_prev = t
+        if sp is None or t - sp.t > nav.params.offboard_loss_s:
+            self.done = True
+            nav.offboard_lost(t, x)
+            return nav.demand(nav.sp_position(), (0.0, 0.0, 0.0))
+        if sp.yaw is not None:
+            nav.psi = sp.yaw
+        elif sp.yaw_rate is not None:
+            nav.psi += sp.yaw_rate * dt
+        vel = sp.velocity or (0.0, 0.0, 0.0)
+        if sp.position is not None:
+            pos = sp.position
+        else:
+            p = nav.sp_position()
+            pos = tuple(pi + vi * dt for pi, vi in zip(p, vel)) if sp.velocity else p
+        if nav.landed_state == ON_GROUND and pos[2] < x[2] - 0.1:
+            nav.set_landed(TAKING_OFF)
+        if nav.landed_state == TAKING_OFF and nav.height(x) > IN_AIR_ABOVE_M:
+            nav.set_landed(IN_AIR)
+        return nav.demand(pos, vel)
+
+
+class _Call(_Phase):
+    """Run ``fn(nav, t, x)`` once (a mission's DO item, the end of a plan)."""
+
+    def __init__(self, fn, seq: int | None = None):
+        self.fn = fn
+        self.seq = seq
+
+    def step(self, nav, t, x):
+        self.done = True
+        self.fn(nav, t, x)
+        return None if nav.landed_state == ON_GROUND else nav.demand(nav.sp_position(),
+                                                                     nav.sp_velocity())
+
+
+# --------------------------------------------------------------- navigator
+class Navigator:
+    def __init__(self, params: NavParams, origin: hil.Home):
+        self.params = params
+        self.origin = origin
+        self.mode = modes.POSCTL
+        self.landed_state = ON_GROUND
+        self.home: tuple | None = None          # home (NED), set at the first arming
+        self.psi = 0.0
+        self._sp = (0.0, 0.0, 0.0)
+        self._sp_vel = (0.0, 0.0, 0.0)
+        self.plan: deque[_Phase] = deque()
+        self.phase: _Phase | None = None
+        self.mission: tuple[MissionItem, ...] = ()
+        self.mission_seq = 0
+        self.mission_state = M.MISSION_STATE_NOT_STARTED
+        self.offboard: OffboardSetpoint | None = None
+        self.cruise_override: float | None = None
+        self.armed = False
+        self._events: list[NavEvent] = []
+        self._idle_since: float | None = None
+        self._disarm_at: float | None = None
+
+    # ---------------------------------------------------------- helpers
+    @property
+    def cruise_speed(self) -> float:
+        return self.cruise_override or self.params.cruise_speed
+
+    def sp_position(self) -> tuple:
+        return self._sp
+
+    def sp_velocity(self) -> tuple:
+        return self._sp_vel
+
+    def set_sp(self, pos, vel) -> None:
+        self._sp = tuple(float(v) for v in pos)
+        self._sp_vel = tuple(float(v) for v in vel)
+
+    def demand(self, pos, vel, acc=(0.0, 0.0, 0.0)) -> Reference:
+        self.set_sp(pos, vel)
+        return Reference(self._sp[0], self._sp[1], self._sp[2], self.psi,
+                         self._sp_vel[0], self._sp_vel[1], acc[0], acc[1])
+
+    def height_of(self, z: float) -> float:
+        return (self.home[2] if self.home else 0.0) - z
+
+    def height(self, x) -> float:
+        """Height of the vehicle above home (m)."""
+        return self.height_of(x[2])
+
+    def emit(self, kind: str, value=None, text: str = "") -> None:
+        self._events.append(NavEvent(kind, value, text))
+
+    def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.emit("say", severity, text)
+
+    def set_landed(self, state: int) -> None:
+        if state != self.landed_state:
+            self.landed_state = state
+            if state == IN_AIR:
+                self.emit("in_air")
+
+    def _set_plan(self, phases, t: float, x) -> None:
+        self.plan = deque(phases)
+        self.phase = None
+        self._advance(t, x)
+
+    def _advance(self, t: float, x) -> None:
+        while self.plan:
+            self.phase = self.plan.popleft()
+            self.phase.start(self, t, x)
+            return
+        self.phase = None
+
+    def _switch(self, mode: modes.FlightMode, why: str = "") -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self.emit("mode", mode, why)
+
+    def update_params(self, params: NavParams) -> None:
+        self.params = params
+
+    def to_ned(self, item: MissionItem) -> tuple:
+        """An item's position in the local NED frame (None where it means "where it is":
+        latitude and longitude both 0)."""
+        if item.x == 0 and item.y == 0:
+            north = east = None
+        else:
+            north, east, _ = hil.global_to_ned(self.origin, item.lat_deg, item.lon_deg,
+                                               self.origin.alt_m)
+        if item.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            down = self.home[2] - item.z
+        else:
+            down = -(item.z - self.origin.alt_m)
+        return north, east, down
+
+    # ----------------------------------------------------- plans per mode
+    def _brake_then(self, *phases) -> list:
+        return [_Brake(), *phases]
+
+    def _hold_plan(self) -> list:
+        if self.landed_state == ON_GROUND:
+            return [_Idle()]
+        return self._brake_then(_Hold())
+
+    def _land_plan(self, seq: int | None = None) -> list:
+        if self.landed_state == ON_GROUND:
+            return [_Idle()]
+        return self._brake_then(_Land(seq))
+
+    def _rtl_plan(self, x, seq: int | None = None) -> list:
+        if self.landed_state == ON_GROUND:
+            return [_Idle()]
+        home = self.home
+        z_return = min(x[2], self.sp_position()[2], home[2] - self.params.rtl_alt)
+        return self._brake_then(_Move((None, None, z_return)),
+                                _Move((home[0], home[1], None)), _Land(seq))
+
+    def _takeoff_plan(self, z: float) -> list:
+        if self.landed_state == ON_GROUND:
+            return [_Takeoff(z), _Call(lambda nav, t, x: nav._takeoff_done())]
+        return self._brake_then(_Move((None, None, z)),
+                                _Call(lambda nav, t, x: nav._takeoff_done()))
+
+    def _takeoff_done(self) -> None:
+        if self.mode == modes.TAKEOFF:
+            self._switch(modes.LOITER, "takeoff complete")
+            self.plan = deque([_Hold()])
+
+    def _mode_plan(self, mode: modes.FlightMode, x) -> list:
+        if mode in (modes.POSCTL, modes.LOITER):
+            return self._hold_plan()
+        if mode == modes.ALTCTL:
+            return [_Idle()] if self.landed_state == ON_GROUND else self._brake_then(_Follow())
+        if mode == modes.TAKEOFF:
+            return self._takeoff_plan(self.home[2] - self.params.takeoff_alt)
+        if mode == modes.LAND:
+            return self._land_plan()
+        if mode == modes.RTL:
+            return self._rtl_plan(x)
+        if mode == modes.OFFBOARD:
+            return [_Offboard()]
+        if mode == modes.MISSION:
+            return self._mission_plan(self.mission_seq)
+        raise ValueError(f"no plan for {mode.name}")
+
+    # ------------------------------------------------------------ mission
+    def _item_plan(self, item: MissionItem) -> list:
+        """The phases of one mission item:
+
+        - NAV_WAYPOINT: move to it, wait until within the acceptance radius (param2, else
+          NAV_ACC_RAD) and NAV_MC_ALT_RAD, report it reached, hold param1 seconds;
+        - NAV_LOITER_TIME: the same, holding param1 seconds;
+        - NAV_TAKEOFF: climb to its altitude (from the ground: vertically);
+        - NAV_LAND: move to its position at the present altitude and land;
+        - NAV_RETURN_TO_LAUNCH: as AUTO.RTL;
+        - DO_CHANGE_SPEED: param2 (m/s) becomes the cruise speed (-1: back to MPC_XY_CRUISE).
+        Heading: param4 of a waypoint in degrees when given (NaN: keep)."""
+        seq, cmd, p = item.seq, item.command, self.params
+        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            def change(nav, t, x, speed=item.param2):
+                nav.cruise_override = speed if speed > 0 else None
+                nav.emit("reached", seq)
+            return [_Call(change, seq)]
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return self._rtl_plan_from_mission(seq)
+        north, east, down = self.to_ned(item)
+        reached = _Call(lambda nav, t, x: nav.emit("reached", seq), seq)
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            if self.landed_state == ON_GROUND:
+                return [_Takeoff(down, seq), reached]
+            return [_Move((None, None, down), accept=(math.inf, p.altitude_radius), seq=seq),
+                    reached]
+        if cmd == M.MAV_CMD_NAV_LAND:
+            return [_Move((north, east, None), seq=seq), _Land(seq), reached]
+        radius = item.param2 if (cmd == M.MAV_CMD_NAV_WAYPOINT and item.param2 > 0) \
+            else p.acceptance_radius
+        psi = math.radians(item.param4) if (cmd == M.MAV_CMD_NAV_WAYPOINT
+                                             and math.isfinite(item.param4)) else None
+        hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
+        phases = [_Move((north, east, down), accept=(radius, p.altitude_radius), seq=seq,
+                        psi=psi), reached]
+        if hold > 0:
+            phases.append(_Hold(hold, seq))
+        return phases
+
+    def _rtl_plan_from_mission(self, seq: int) -> list:
+        def rtl(nav, t, x):
+            nav.plan.extendleft(reversed(nav._rtl_plan(x, seq)[1:]))
+        return [_Call(rtl, seq), _Call(lambda nav, t, x: nav.emit("reached", seq), seq)]
+
+    def _mission_plan(self, seq: int) -> list:
+        phases: list[_Phase] = []
+        if self.landed_state == ON_GROUND:
+            first = self.mission[seq] if seq < len(self.mission) else None
+            if first is None or first.command != M.MAV_CMD_NAV_TAKEOFF:
+                phases.append(_Takeoff(self.home[2] - self.params.takeoff_alt))
+        else:
+            phases.append(_Brake())
+        phases.append(_Call(lambda nav, t, x: nav._next_item(seq)))
+        return phases
+
+    def _next_item(self, seq: int) -> None:
+        if seq >= len(self.mission):
+            self._mission_complete()
+            return
+        self.mission_seq = seq
+        self.mission_state = M.MISSION_STATE_ACTIVE
+        self.emit("current", seq)
+        self.plan.extend(self._item_plan(self.mission[seq]))
+        self.plan.append(_Call(lambda nav, t, x: nav._next_item(seq + 1)))
+
+    def _mission_complete(self) -> None:
+        self.mission_state = M.MISSION_STATE_COMPLETE
+        self.emit("mission_complete")
+        self.cruise_override = None
+        if self.landed_state == ON_GROUND:
+            self.plan = deque([_Idle()])
+        else:
+            self._switch(modes.LOITER, "mission complete")
+            self.plan = deque([_Hold()])
+
+    def set_mission(self, items: tuple, t: float, x) -> None:
+        """A new mission (an upload or a clear).  Flying AUTO.MISSION, the vehicle holds."""
+        self.mission = tuple(items)
+        self.mission_seq = 0
+        self.mission_state = (M.MISSION_STATE_NOT_STARTED if items
+                              else M.MISSION_STATE_NO_MISSION)
+        if self.mode == modes.MISSION and self.armed:
+            self._switch(modes.LOITER, "mission changed")
+            self._set_plan(self._hold_plan(), t, x)
+
+    def set_mission_current(self, seq: int, t: float, x) -> bool:
+        if not 0 <= seq < len(self.mission):
+            return False
+        self.mission_seq = seq
+        if self.mode == modes.MISSION and self.armed and self.landed_state != ON_GROUND:
+            self._set_plan(self._mission_plan(seq), t, x)
+        return True
+
+    # ------------------------------------------------------------ requests
+    def arm(self, t: float, x, rotors_stopped: bool) -> None:
+        """Arming: home is set here (PX4 sets it at arming); on the ground the motors
+        stay stopped until a takeoff."""
+        self.armed = True
+        self.home = (x[0], x[1], x[2])
+        self.psi = x[5]
+        self.set_sp((x[0], x[1], x[2]), (0.0, 0.0, 0.0))
+        self.landed_state = ON_GROUND if rotors_stopped else IN_AIR
+        self._idle_since = None
+        self._disarm_at = None
+        self.cruise_override = None
+        mode = self.mode
+        if mode == modes.MISSION and not self.mission:
+            mode = modes.LOITER
+        if mode == modes.OFFBOARD and not self.offboard_fresh(t):
+            mode = modes.LOITER
+        self._switch(mode)
+        self._set_plan(self._mode_plan(mode, x), t, x)
+
+    def disarm(self) -> None:
+        self.armed = False
+        self.plan.clear()
+        self.phase = None
+        self.landed_state = ON_GROUND
+        if self.mode in (modes.TAKEOFF, modes.LAND, modes.RTL):
+            self._switch(modes.LOITER)
+
+    def offboard_fresh(self, t: float) -> bool:
+        sp = self.offboard
+        return sp is not None and t - sp.t <= self.params.offboard_loss_s
+
+    def mode_refusal(self, mode: modes.FlightMode, t: float) -> str | None:
+        """Why ``mode`` cannot be entered now (None: it can)."""
+        if mode == modes.MISSION and not self.mission:
+            return "no mission uploaded"
+        if mode == modes.OFFBOARD and not self.offboard_fresh(t):
+            return "no offboard setpoint stream"
+        if self.armed and self.home is None:
+            return "no home position"
+        return None
+
+    def set_mode(self, mode: modes.FlightMode, t: float, x, why: str = "") -> str | None:
+        """Enter ``mode``; None when done, else why not (nothing changes then)."""
+        reason = self.mode_refusal(mode, t)
+        if reason is not None:
+            return reason
+        if mode == self.mode and self.armed and mode not in (modes.MISSION,):
+            return None
+        self._switch(mode, why)
+        if self.armed:
+            if mode == modes.MISSION and self.mission_state == M.MISSION_STATE_COMPLETE:
+                self.mission_seq = 0
+            self._set_plan(self._mode_plan(mode, x), t, x)
+        return None
+
+    def takeoff(self, t: float, x, z: float | None = None) -> str | None:
+        """NAV_TAKEOFF: climb to ``z`` (NED; None: MIS_TAKEOFF_ALT above home)."""
+        if not self.armed:
+            return "not armed"
+        target = self.home[2] - self.params.takeoff_alt if z is None else z
+        if target > self.home[2] - IN_AIR_ABOVE_M:
+            return f"takeoff altitude must be at least {IN_AIR_ABOVE_M} m above home"
+        self._switch(modes.TAKEOFF, "takeoff")
+        self._set_plan(self._takeoff_plan(target), t, x)
+        return None
+
+    def reposition(self, t: float, x, target, speed: float | None = None) -> str | None:
+        """DO_REPOSITION: go to ``target`` (NED; None components: keep) and hold there."""
+        if not self.armed or self.landed_state == ON_GROUND:
+            return "not flying"
+        self._switch(modes.LOITER, "reposition")
+        self._set_plan(self._brake_then(_Move(target, speed=speed), _Hold()), t, x)
+        return None
+
+    def start_mission(self, t: float, x, first: int = 0) -> str | None:
+        if not self.mission:
+            return "no mission uploaded"
+        if not 0 <= first < len(self.mission):
+            return f"no mission item {first}"
+        self.mission_seq = first
+        self.mission_state = M.MISSION_STATE_ACTIVE
+        self._switch(modes.MISSION, "mission start")
+        if self.armed:
+            self._set_plan(self._mission_plan(first), t, x)
+        return None
+
+    def set_offboard(self, sp: OffboardSetpoint) -> None:
+        self.offboard = sp
+
+    def failsafe(self, action: str, t: float, x, why: str) -> None:
+        """Take a failsafe action: ``hold``, ``return`` or ``land``."""
+        mode = {"hold": modes.LOITER, "return": modes.RTL, "land": modes.LAND,
+                "position": modes.POSCTL}[action]
+        if self.armed and self.home is not None:
+            self._switch(mode, why)
+            self._set_plan(self._mode_plan(mode, x), t, x)
+
+    def offboard_lost(self, t: float, x) -> None:
+        action = {0: "position", 3: "return", 4: "land", 5: "hold"}.get(
+            self.params.offboard_loss_action, "position")
+        self.say(f"offboard setpoints lost: {action}", M.MAV_SEVERITY_CRITICAL)
+        self.failsafe(action, t, x, "offboard setpoints lost")
+
+    def touchdown(self, t: float, x) -> None:
+        self.set_landed(ON_GROUND)
+        self.emit("landed")
+        self._disarm_at = t + self.params.disarm_land_s
+
+    # ---------------------------------------------------------------- step
+    def step(self, t: float, x) -> tuple[Reference | None, list[NavEvent]]:
+        """The demand at ``t`` for the state ``x`` (None: motors stopped) and the events."""
+        ref = None
+        for _ in range(8):                     # zero-duration phases chain within a step
+            if self.phase is None:
+                self._advance(t, x)
+                if self.phase is None:
+                    self.plan.append(_Hold() if self.landed_state != ON_GROUND else _Idle())
+                    continue
+            ref = self.phase.step(self, t, x)
+            if not self.phase.done:
+                break
+            self.phase = None
+        if ref is None and self.landed_state != ON_GROUND:
+            ref = self.demand(self.sp_position(), (0.0, 0.0, 0.0))
+        self._ground_timers(t, ref is None)
+        events, self._events = self._events, []
+        return ref, events
+
+    def _ground_timers(self, t: float, idle: bool) -> None:
+        if not self.armed:
+            return
+        if self._disarm_at is not None:
+            if t >= self._disarm_at:
+                self._disarm_at = None
+                self.emit("disarm", text="landed")
+            return
+        if idle and self.landed_state == ON_GROUND:
+            if self._idle_since is None:
+                self._idle_since = t
+            elif t - self._idle_since >= self.params.disarm_preflight_s > 0:
+                self._idle_since = None
+                self.emit("disarm", text="no takeoff")
+        else:
+            self._idle_since = None
+
+
+def nav_params_from(table, base: NavParams = NavParams()) -> NavParams:
+    """The :class:`NavParams` from a parameter table (``table.get(name)``)."""
+    names = {"cruise_speed": "MPC_XY_CRUISE", "climb_speed": "MPC_Z_VEL_MAX_UP",
+             "descent_speed": "MPC_Z_VEL_MAX_DN", "land_speed": "MPC_LAND_SPEED",
+             "takeoff_speed": "MPC_TKO_SPEED", "accel": "MPC_ACC_HOR",
+             "takeoff_alt": "MIS_TAKEOFF_ALT", "rtl_alt": "RTL_RETURN_ALT",
+             "acceptance_radius": "NAV_ACC_RAD", "altitude_radius": "NAV_MC_ALT_RAD",
+             "disarm_land_s": "COM_DISARM_LAND", "disarm_preflight_s": "COM_DISARM_PRFLT",
+             "offboard_loss_s": "COM_OF_LOSS_T", "offboard_loss_action": "COM_OBL_RC_ACT"}
+    values = {field: table.get(name) for field, name in names.items() if name in table}
+    return replace(base, **values)
