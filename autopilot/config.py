@@ -200,9 +200,50 @@ def _describe(value: Any) -> str:
 
 # --------------------------------------------------------------------- vehicle
 
+@dataclass(frozen=True)
+class BatteryParams:
+    """The flight battery's physical facts (``battery`` in ``vehicle.yaml``).
+
+    The open-circuit voltage of a cell is linear in its charge between
+    ``cell_empty_v`` (no charge left) and ``cell_full_v`` (full); the terminal voltage
+    is that minus current times ``cells * cell_internal_resistance_ohm``.  How fast the
+    simulated pack drains is runtime tuning (``SIM_BAT_DRAIN``, ``SIM_BAT_MIN_PCT`` in
+    ``mavlink_parameters.yaml``), see :mod:`autopilot.battery`."""
+
+    cells: int                           # in series
+    capacity_mah: float
+    cell_full_v: float                   # open-circuit voltage of a full cell
+    cell_empty_v: float                  # open-circuit voltage of an empty cell
+    cell_internal_resistance_ohm: float  # per cell (PX4's BAT_R_INTERNAL is per cell too)
+
+    @property
+    def internal_resistance_ohm(self) -> float:
+        """Of the whole pack (cells in series)."""
+        return self.cells * self.cell_internal_resistance_ohm
+
+
+#: BATTERY_STATUS carries 10 + 4 (``voltages_ext``) cell voltages.
+MAX_BATTERY_CELLS = 14
+
+
+def parse_battery(sec: Section) -> BatteryParams:
+    battery = BatteryParams(
+        cells=sec.integer("cells", lo=1, hi=MAX_BATTERY_CELLS),
+        capacity_mah=sec.number("capacity_mah", lo=0.0, lo_open=True, hi=1e6),
+        cell_full_v=sec.number("cell_full_v", lo=0.0, lo_open=True, hi=5.0),
+        cell_empty_v=sec.number("cell_empty_v", lo=0.0, lo_open=True, hi=5.0),
+        cell_internal_resistance_ohm=sec.number("cell_internal_resistance_ohm", lo=0.0, hi=1.0),
+    )
+    sec.finish()
+    if battery.cell_empty_v >= battery.cell_full_v:
+        raise sec.fail("cell_empty_v", f"must be below cell_full_v ({battery.cell_full_v:g}), "
+                       f"got {battery.cell_empty_v:g}")
+    return battery
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleParams:
-    """Physical octorotor (SPEC §2-3)."""
+    """Physical octorotor (SPEC §2-3) and its battery."""
 
     mass: float
     Ixx: float
@@ -220,6 +261,7 @@ class VehicleParams:
     roll_signs: tuple
     pitch_signs: tuple
     yaw_signs: tuple
+    battery: BatteryParams
 
     @property
     def l(self) -> float:
@@ -252,6 +294,7 @@ def parse_vehicle(data: Mapping, file: str | Path) -> VehicleParams:
     sec = Section(data, file)
     inertia = sec.section("inertia_kg_m2")
     rotor_map = sec.section("rotor_map")
+    battery = sec.section("battery")
     vehicle = VehicleParams(
         mass=sec.number("mass_kg", lo=0.0, lo_open=True),
         Ixx=inertia.number("Ixx", lo=0.0, lo_open=True),
@@ -269,6 +312,7 @@ def parse_vehicle(data: Mapping, file: str | Path) -> VehicleParams:
         roll_signs=_rotor_signs(rotor_map, "roll"),
         pitch_signs=_rotor_signs(rotor_map, "pitch"),
         yaw_signs=_rotor_signs(rotor_map, "yaw"),
+        battery=parse_battery(battery),
     )
     inertia.finish()
     rotor_map.finish()
@@ -582,8 +626,7 @@ class SitlParams:
     lockstep_spin_s: float
     gcs_links: tuple
     heartbeat_hz: float
-    attitude_hz: float
-    local_position_hz: float
+    stream_hz: dict              # MAVLink message name -> default rate on the GCS links
     stats_hz: float
     spin_s: float
 
@@ -601,6 +644,18 @@ def _host(sec: Section, name: str, default: Any = ...) -> str:
         except ValueError:
             raise sec.fail(name, f"expected an IP address, got {value!r}") from None
     return value
+
+
+def _stream_rates(sec: Section) -> dict:
+    """``{MESSAGE_NAME: rate_hz}``; which names are streamed is the flight controller's
+    business (it refuses the ones it cannot build)."""
+    rates = {}
+    for name in sec.data:
+        if not (isinstance(name, str) and name.isupper()):
+            raise sec.fail(str(name), "expected a MAVLink message name in capitals")
+        rates[name] = sec.number(name, lo=0.0, hi=400.0)
+    sec.finish()
+    return rates
 
 
 def parse_sitl(data: Mapping, file: str | Path) -> SitlParams:
@@ -637,8 +692,7 @@ def parse_sitl(data: Mapping, file: str | Path) -> SitlParams:
         lockstep_spin_s=sim.number("lockstep_spin_s", 0.0, lo=0.0, hi=0.1),
         gcs_links=tuple(links),
         heartbeat_hz=tel.number("heartbeat", lo=0.1, hi=50.0),
-        attitude_hz=tel.number("attitude", lo=0.0, hi=400.0),
-        local_position_hz=tel.number("local_position", lo=0.0, hi=400.0),
+        stream_hz=_stream_rates(tel.section("streams")),
         stats_hz=tel.number("stats", lo=0.0, hi=50.0),
         spin_s=rt.number("spin_s", lo=0.0, hi=0.01),
     )

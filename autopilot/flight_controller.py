@@ -79,7 +79,8 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import hil, modes
+from autopilot import command_params, hil, modes, telemetry
+from autopilot.battery import BatteryMonitor, BatteryPack
 from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
@@ -88,6 +89,7 @@ from autopilot.flight_log import COLUMNS
 from autopilot.mavlink_codec import SIM_LINK_CODECS
 from autopilot.mavlink_udp import MavlinkUdp
 from autopilot.mission import MissionServer
+from autopilot.navigator import ON_GROUND, Navigator, nav_params_from
 from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
 from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
@@ -107,6 +109,17 @@ _MISSION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_MISSION_ITEM, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
     mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
     mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT)
+_NAV_COMMANDS = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_NAV_TAKEOFF,
+                 mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                 mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_MISSION_START,
+                 mavlink.MAV_CMD_DO_CHANGE_SPEED)
+_COMMAND_NAMES = {c: mavlink.enums["MAV_CMD"][c].name.removeprefix("MAV_CMD_")
+                  for c in _NAV_COMMANDS}
+#: The periodic streams: HEARTBEAT, the telemetry builders, MISSION_CURRENT and the loop
+#: statistics (STATS, as NAMED_VALUE_FLOAT).
+_STREAMS = ("HEARTBEAT", "STATS", "MISSION_CURRENT", *telemetry.BUILDERS)
+_STREAM_IDS = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in _STREAMS
+               if name != "STATS"} | {mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "STATS"}
 _PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
 
@@ -245,6 +258,11 @@ class FlightController:
         self.period_s = params.controller.period_s
         self.omega_max = params.vehicle.omega_max
         self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
+        self.nav = Navigator(nav_params_from(self.parameters), self.home)
+        self._flying = False             # the core is running (not idling on the ground)
+        self._gcs_heartbeat: float | None = None     # wall time of the last GCS HEARTBEAT
+        self._gcs_lost = False
+        self._last_warning: dict = {}
         sim = sim_endpoint or (sitl.sim.host, sitl.sim.port)
         self.sim_address = sim
         self.sim = MavlinkUdp((bind, sim_local_port), sim, sitl.system_id, sitl.component_id,
@@ -254,10 +272,21 @@ class FlightController:
         self.period_error = Histogram()
         self.compute = Histogram()
         self.scheduler = DeadlineScheduler(self.period_s, sitl.spin_s)
-        self._default_rates = {"heartbeat": sitl.heartbeat_hz, "attitude": sitl.attitude_hz,
-                               "local_position": sitl.local_position_hz,
-                               "stats": sitl.stats_hz}
+        self._default_rates = {"HEARTBEAT": sitl.heartbeat_hz, "STATS": sitl.stats_hz,
+                               **sitl.stream_hz}
+        unknown = set(self._default_rates) - set(_STREAMS)
+        if unknown:
+            raise ConfigError("sitl.yaml", "telemetry_hz.streams",
+                              f"cannot stream {', '.join(sorted(unknown))}")
         self.telemetry = Telemetry(dict(self._default_rates))
+        self.battery = BatteryPack.for_vehicle(params.vehicle, self.parameters.get(
+            "SIM_BAT_DRAIN"), self.parameters.get("SIM_BAT_MIN_PCT"))
+        self.battery_state = self.battery.state
+        self.battery_monitor = BatteryMonitor(self.parameters.get("BAT_LOW_THR"),
+                                              self.parameters.get("BAT_CRIT_THR"),
+                                              self.parameters.get("BAT_EMERGEN_THR"))
+        self._battery_usec: int | None = None
+        self._omega_cmd = (0.0,) * 8
         self.log = CsvLog(log_path) if log_path else None
         self.stats_path = stats_path
         self.sample: hil.StateSample | None = None
@@ -275,6 +304,7 @@ class FlightController:
         self._boot = time.monotonic()
         self.running = True
         self.gcs_commands = 0
+        self.counters_offboard_refused = 0
 
     # ------------------------------------------------------------ messages
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO,
@@ -417,16 +447,37 @@ class FlightController:
         self.armed = True
         self.armed_cycles = 0
         self._arm_usec = s.time_usec
-        what = f"flying {self.scenario.name}" if self.scenario else "holding"
-        self.say(f"armed, {what}")
         self._hold = Reference(s.state[0], s.state[1], s.state[2], s.state[5])
+        if self.scenario is not None:
+            self._flying = True
+            self.say(f"armed, flying {self.scenario.name}")
+            return True
+        # all rotors (nearly) stopped: resting on the ground, not flying
+        on_ground = max(s.omega) < 0.1 * self._hover
+        self._flying = False
+        self.nav.arm(self.nav_time(), s.state, rotors_stopped=on_ground)
+        self.say(f"armed, {'on the ground' if on_ground else 'holding'} in {self.nav.mode.name}")
         return True
+
+    def disarm(self, why: str) -> None:
+        self.armed = False
+        self._flying = False
+        self.nav.disarm()
+        self.send_controls((0.0,) * 8, False)
+        self.say(f"disarmed{': ' + why if why else ''}")
 
     # ----------------------------------------------------------------- control
     def vehicle_time(self) -> float:
         if self.lockstep:
             return (self.sample.time_usec - self._arm_usec) * 1e-6
         return self.armed_cycles * self.period_s
+
+    def nav_time(self) -> float:
+        """The navigator's clock: simulation time in lockstep, else the controller's
+        monotonic clock since start (s)."""
+        if self.lockstep:
+            return self.sample.time_usec * 1e-6 if self.sample is not None else 0.0
+        return time.monotonic() - self._boot
 
     def reference_at(self, t: float) -> Reference:
         return self.reference.at(t) if self.reference is not None else self._hold
@@ -437,6 +488,7 @@ class FlightController:
                                            armed, self.lockstep)
         self._last_controls = data
         self._answered_usec = t_usec
+        self._omega_cmd = omega_cmd
         self.sim.send_bytes(data)
 
     def control_step(self, fresh: bool) -> None:
@@ -446,13 +498,29 @@ class FlightController:
         if self.duration_s is not None and t >= self.duration_s - 1e-9:
             self.finish()
             return
+        if self.scenario is not None:
+            ref = self.reference_at(t)
+        else:
+            ref, events = self.nav.step(self.nav_time(), s.state)
+            if events:
+                self._nav_events(events)
+            if not self.armed:
+                return
+            if ref is None:                    # on the ground: motors stopped
+                self._flying = False
+                self.send_controls((0.0,) * 8, True)
+                self.armed_cycles += 1
+                return
+            if not self._flying:               # taking off: start the controller here
+                self.core.engage(s.state, previous_command=s.omega)
+                self._prev_meas_usec = s.time_usec - int(round(self.period_s * 1e6))
+                self._flying = True
         meas_dt = None
         if fresh and self._prev_meas_usec is not None and s.time_usec > self._prev_meas_usec:
             meas_dt = (s.time_usec - self._prev_meas_usec) * 1e-6
         omega_meas = s.omega if (fresh and meas_dt is not None) else None
         if omega_meas is not None:
             self._prev_meas_usec = s.time_usec
-        ref = self.reference_at(t)
         out = self.core.step(s.state, omega_meas, ref, self.period_s, meas_dt)
         self.send_controls(out.omega_cmd, True)
         self.armed_cycles += 1
@@ -462,6 +530,66 @@ class FlightController:
                             *out.attitude_demand, *out.nu.tolist(), *out.omega_cmd,
                             *(math.nan,) * 8, float(out.saturated),
                             AUTHORITY_CODES[out.authority]))
+
+    def _nav_events(self, events) -> None:
+        for e in events:
+            if e.kind == "mode":
+                self.out(f"octo-autopilot: mode {e.value.name}"
+                         f"{' (' + e.text + ')' if e.text else ''}", flush=True)
+            elif e.kind == "say":
+                self.say(e.text, e.value)
+            elif e.kind == "current":
+                self.missions.current = e.value
+                self._send_gcs(self._mission_current())
+            elif e.kind == "reached":
+                self.out(f"octo-autopilot: mission item {e.value} reached", flush=True)
+                self._send_gcs(mavlink.MAVLink_mission_item_reached_message(e.value))
+            elif e.kind == "mission_complete":
+                self.say("mission complete")
+                self._send_gcs(self._mission_current())
+            elif e.kind == "landed":
+                self.say("landed")
+            elif e.kind == "in_air":
+                self.say("in the air")
+            elif e.kind == "disarm":
+                self.disarm(e.text)
+
+    def _send_gcs(self, *msgs) -> None:
+        for link in self.gcs:
+            link.send(*msgs)
+
+    def _mission_current(self):
+        m = self.missions
+        total = len(m.items)
+        state = self.nav.mission_state if total else mavlink.MISSION_STATE_NO_MISSION
+        return mavlink.MAVLink_mission_current_message(
+            m.current if total else 0, total, state,
+            1 if self.nav.mode == modes.MISSION else 0)
+
+    def _warn_limited(self, key: str, text: str, period_s: float = 1.0) -> None:
+        """A warning at most once per ``period_s`` for ``key`` (input that repeats)."""
+        now = time.monotonic()
+        if now - self._last_warning.get(key, -math.inf) >= period_s:
+            self._last_warning[key] = now
+            self.say(text, mavlink.MAV_SEVERITY_WARNING)
+
+    def check_gcs_link(self) -> None:
+        """The GCS link-loss failsafe (PX4's COM_DL_LOSS_T / NAV_DLL_ACT): armed and in
+        the air, no GCS HEARTBEAT for COM_DL_LOSS_T seconds after one was heard."""
+        last = self._gcs_heartbeat
+        if last is None or self._gcs_lost:
+            return
+        timeout = self.parameters.get("COM_DL_LOSS_T")
+        if time.monotonic() - last <= timeout:
+            return
+        self._gcs_lost = True
+        action = {1: "hold", 2: "return", 3: "land"}.get(self.parameters.get("NAV_DLL_ACT"))
+        flying = self.armed and self.scenario is None and self.nav.landed_state != ON_GROUND
+        if action and flying:
+            self.say(f"GCS link lost for {timeout} s: {action}", mavlink.MAV_SEVERITY_CRITICAL)
+            self.nav.failsafe(action, self.nav_time(), self.sample.state, "GCS link lost")
+        else:
+            self.say("GCS link lost", mavlink.MAV_SEVERITY_WARNING)
 
     def finish(self) -> None:
         self.armed = False
@@ -480,9 +608,29 @@ class FlightController:
         if self.missions.busy and self._mission_link is not None:
             self._mission_link.send(*self.missions.tick(time.monotonic()))
 
+    def _for_us(self, msg) -> bool:
+        return (msg.target_system in (0, self.sitl.system_id)
+                and msg.target_component in (0, self.sitl.component_id))
+
     def _gcs_message(self, link: MavlinkUdp, msg) -> None:
         mid = msg.get_msgId()
-        if mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
+        if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                self._gcs_heartbeat = time.monotonic()
+                if self._gcs_lost:
+                    self._gcs_lost = False
+                    self.say("GCS link regained")
+        elif mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            if self._for_us(msg):
+                self._offboard_setpoint(msg)
+        elif mid == mavlink.MAVLINK_MSG_ID_SET_MODE:
+            if msg.target_system == self.sitl.system_id:
+                self._set_mode_message(msg)
+        elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
+            reply = self._timesync(msg)
+            if reply is not None:
+                link.send(reply)
+        elif mid in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
             if msg.target_system in (0, self.sitl.system_id) and \
                     msg.target_component in (0, self.sitl.component_id):
                 self.gcs_commands += 1
@@ -495,9 +643,16 @@ class FlightController:
                     msg.target_component in (0, self.sitl.component_id):
                 link.send(ftp_nak(msg))
         elif mid in _MISSION_MESSAGES:
+            version = self.missions.version
             replies = self.missions.handle(msg, time.monotonic())
             if self.missions.busy:
                 self._mission_link = link
+            x = self.sample.state if self.sample is not None else None
+            if self.missions.version != version:
+                self.nav.set_mission(self.missions.items, self.nav_time(), x)
+            elif mid == mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT and self._for_us(msg):
+                self.nav.set_mission_current(self.missions.current, self.nav_time(), x)
+                replies = [self._mission_current()]
             if replies:
                 link.send(*replies)
         elif mid in _PARAM_MESSAGES:
@@ -518,7 +673,119 @@ class FlightController:
             return self._set_message_interval(msg.param1, msg.param2), []
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(msg.param1, msg.param2), []
+        if cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
+            return self._preflight_storage(msg.param1), []
+        if cmd in _NAV_COMMANDS:
+            if self.scenario is not None:
+                self.say("refused: flying a scenario", mavlink.MAV_SEVERITY_WARNING)
+                return mavlink.MAV_RESULT_DENIED, []
+            refusal = self._nav_command(msg)
+            if refusal is None:
+                return mavlink.MAV_RESULT_ACCEPTED, []
+            result, reason = refusal
+            self.say(f"{_COMMAND_NAMES.get(cmd, cmd)} refused: {reason}",
+                     mavlink.MAV_SEVERITY_WARNING)
+            return result, []
         return mavlink.MAV_RESULT_UNSUPPORTED, []
+
+    def _nav_command(self, msg) -> tuple[int, str] | None:
+        """A navigation command: None when accepted, else (MAV_RESULT, why)."""
+        cmd, nav, t = msg.command, self.nav, self.nav_time()
+        x = self.sample.state if self.sample is not None else None
+        denied = mavlink.MAV_RESULT_DENIED
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            mode = modes.from_do_set_mode(msg.param1, msg.param2, msg.param3)
+            if mode is None:
+                return denied, f"mode {msg.param1:g}/{msg.param2:g}/{msg.param3:g} not supported"
+            reason = nav.set_mode(mode, t, x)
+            return None if reason is None else (denied, reason)
+        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            speed = msg.param2
+            if speed == -1 or (math.isfinite(speed) and 0.0 < speed <= 20.0):
+                nav.cruise_override = speed if speed > 0 else None
+                return None
+            return denied, f"speed {speed:g} m/s (0 < speed <= 20, or -1)"
+        if cmd == mavlink.MAV_CMD_MISSION_START:
+            first = msg.param1
+            first = int(first) if math.isfinite(first) and first >= 0 and \
+                first < len(self.missions.items) else self.missions.current
+            reason = nav.start_mission(t, x, first)
+            return None if reason is None else (denied, reason)
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            reason = nav.set_mode(modes.RTL, t, x) if self.armed else "not armed"
+            return None if reason is None else (denied, reason)
+        # the commands with a position
+        pos = command_params.command_position(msg, self.home.alt_m)
+        if isinstance(pos, str):
+            return denied, pos
+        north, east, down = command_params.target_ned(pos, self.home)
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if down is not None and nav.home is not None and down > nav.home[2]:
+                return denied, (f"altitude {pos.alt_amsl:g} m is below home "
+                                f"({self.home.alt_m - nav.home[2]:g} m AMSL; param7 is AMSL)")
+            reason = nav.takeoff(t, x, down)
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            reason = nav.land(t, x, (north, east))
+        else:                                     # DO_REPOSITION
+            speed = msg.param1 if math.isfinite(msg.param1) and msg.param1 > 0 else None
+            reason = nav.reposition(t, x, (north, east, down), speed)
+        return None if reason is None else (denied, reason)
+
+    def _set_mode_message(self, msg) -> None:
+        """SET_MODE (QGC's way; there is no acknowledgement): a refusal is a STATUSTEXT."""
+        if self.scenario is not None:
+            self._warn_limited("mode", "mode change refused: flying a scenario")
+            return
+        mode = None
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            mode = modes.from_custom_mode(msg.custom_mode)
+        if mode is None:
+            self._warn_limited("mode", f"mode {msg.custom_mode:#x} not supported")
+            return
+        x = self.sample.state if self.sample is not None else None
+        reason = self.nav.set_mode(mode, self.nav_time(), x)
+        if reason is not None:
+            self._warn_limited("mode", f"{mode.name} refused: {reason}")
+
+    def _offboard_setpoint(self, msg) -> None:
+        s = self.sample
+        yaw, pos = (s.state[5], s.state[:3]) if s is not None else (0.0, (0.0, 0.0, 0.0))
+        sp = command_params.offboard_setpoint(msg, self.nav_time(), yaw, pos)
+        if isinstance(sp, str):
+            self.counters_offboard_refused += 1
+            self._warn_limited("setpoint", f"setpoint refused: {sp}")
+            return
+        self.nav.set_offboard(sp)
+
+    def _timesync(self, msg):
+        return telemetry.timesync_reply(msg, time.monotonic_ns() - int(self._boot * 1e9) + 1,
+                                        self.sitl.system_id, self.sitl.component_id)
+
+    def _preflight_storage(self, param1: float) -> int:
+        """PREFLIGHT_STORAGE param1: 0 read the parameter file, 1 write it, 2 reset every
+        parameter to its default (and write the file).  Disarmed only."""
+        if self.armed:
+            self.say("parameter storage refused: armed", mavlink.MAV_SEVERITY_WARNING)
+            return mavlink.MAV_RESULT_DENIED
+        if param1 not in (0.0, 1.0, 2.0):
+            return mavlink.MAV_RESULT_DENIED
+        if param1 == 2.0:
+            self.parameters.reset()
+            self._parameters_changed()
+            self.say("parameters reset to their defaults")
+        if self.param_file is None:
+            if param1 == 2.0:
+                return mavlink.MAV_RESULT_ACCEPTED
+            self.say("no parameter file (start with --param-file)", mavlink.MAV_SEVERITY_WARNING)
+            return mavlink.MAV_RESULT_FAILED
+        if param1 == 0.0:
+            self.parameters.reset()
+            self._load_parameters()
+            self._parameters_changed()
+            return mavlink.MAV_RESULT_FAILED if self._param_file_corrupt \
+                else mavlink.MAV_RESULT_ACCEPTED
+        self._save_parameters()
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _arm_disarm(self, param1: float, param2: float) -> int:
         """``MAV_CMD_COMPONENT_ARM_DISARM``: param1 1 arm, 0 disarm; param2 21196 forces.
@@ -541,39 +808,29 @@ class FlightController:
                 self.say("disarm refused: in flight (force with param2 21196)",
                          mavlink.MAV_SEVERITY_WARNING)
                 return mavlink.MAV_RESULT_DENIED
-            self.armed = False
-            self.send_controls((0.0,) * 8, False)
-            self.say("disarmed" + (" (forced)" if forced else ""))
+            self.disarm("forced" if forced else "")
             return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_DENIED
 
     def landed(self) -> bool:
-        """On the ground where the flight started, not moving (a first land detector:
-        within 0.2 m of the arming altitude, slower than 0.3 m/s)."""
+        """On the ground: the navigator's landed state; flying a scenario, within 0.2 m of
+        the arming altitude and slower than 0.3 m/s."""
         s = self.sample
         if s is None or not self.armed:
             return True
+        if self.scenario is None:
+            return self.nav.landed_state == ON_GROUND
         x = s.state
         return (abs(x[2] - self._hold.z) < 0.2 and math.hypot(x[6], x[7], x[8]) < 0.3)
 
     def _message_now(self, msg_id: int):
         """The message ``msg_id`` as it would be sent now (None: not one we send)."""
-        s = self.sample
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
-        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            return self._heartbeat()
-        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE and s is not None:
-            x = s.state
-            return mavlink.MAVLink_attitude_message(self._boot_ms(), x[3], x[4], x[5], x[9],
-                                                    x[10], x[11])
-        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and s is not None:
-            x = s.state
-            return mavlink.MAVLink_local_position_ned_message(self._boot_ms(), x[0], x[1], x[2],
-                                                              x[6], x[7], x[8])
-        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return self.missions.current_message()
-        return None
+        name = _STREAM_IDS.get(msg_id)
+        if name is None or name == "STATS":
+            return None
+        return self._stream_message(name, self.snapshot())
 
     def _request_message(self, param1: float) -> tuple[int, list]:
         if not (math.isfinite(param1) and param1 == int(param1) and param1 >= 0):
@@ -584,27 +841,25 @@ class FlightController:
         return mavlink.MAV_RESULT_ACCEPTED, [msg]
 
     def _set_message_interval(self, param1: float, param2: float) -> int:
-        """param1 the message id, param2 the interval in us (-1 stop, 0 default)."""
-        streams = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "heartbeat",
-                   mavlink.MAVLINK_MSG_ID_ATTITUDE: "attitude",
-                   mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "local_position"}
+        """param1 the message id, param2 the interval in us (-1 stop, 0 default); on every
+        GCS link.  A stopped HEARTBEAT is refused (a silent vehicle is lost)."""
         if not (math.isfinite(param1) and math.isfinite(param2)):
             return mavlink.MAV_RESULT_DENIED
-        name = streams.get(int(param1))
+        name = _STREAM_IDS.get(int(param1))
         if name is None:
             return mavlink.MAV_RESULT_UNSUPPORTED
         if param2 == -1:
             rate = 0.0
         elif param2 == 0:
-            rate = self._default_rates[name]
+            rate = self._default_rates.get(name, 0.0)
         elif param2 > 0:
             rate = 1e6 / param2
-            if rate > 400.0 or (name == "heartbeat" and rate < 0.1):
+            if rate > 400.0 or (name == "HEARTBEAT" and rate < 0.1):
                 return mavlink.MAV_RESULT_DENIED
         else:
             return mavlink.MAV_RESULT_DENIED
-        if name == "heartbeat" and rate == 0.0:
-            return mavlink.MAV_RESULT_DENIED        # a vehicle that stops its heartbeat is lost
+        if name == "HEARTBEAT" and rate == 0.0:
+            return mavlink.MAV_RESULT_DENIED
         self.telemetry.rates[name] = rate
         self.telemetry.due.pop(name, None)
         return mavlink.MAV_RESULT_ACCEPTED
@@ -645,6 +900,16 @@ class FlightController:
         except OSError as exc:
             self.say(f"cannot save the parameters to {path}: {exc.strerror or exc}",
                      mavlink.MAV_SEVERITY_ERROR, status="parameters not saved")
+
+    def _parameters_changed(self) -> None:
+        """Put the immediate parameters in effect (the on_arm ones wait for the arming)."""
+        self.params = dataclasses.replace(
+            self.params, controller=self.parameters.controller_params(include_pending=False))
+        table = self.parameters
+        self.nav.update_params(nav_params_from(table))
+        self.battery.set_tuning(table.get("SIM_BAT_DRAIN"), table.get("SIM_BAT_MIN_PCT"))
+        self.battery_monitor.set_thresholds(table.get("BAT_LOW_THR"), table.get("BAT_CRIT_THR"),
+                                            table.get("BAT_EMERGEN_THR"))
 
     def _param_value(self, key):
         name, value, param_type, index = self.parameters.wire(key)
@@ -704,42 +969,94 @@ class FlightController:
         if not ok or table.get(name) == before:
             return
         if defn.apply == "immediate":
-            self.params = dataclasses.replace(
-                self.params, controller=table.controller_params(include_pending=False))
+            self._parameters_changed()
         elif self.armed:
             self.say(f"{name} will apply at the next arming", mavlink.MAV_SEVERITY_NOTICE)
         if self.param_file is not None:
             self._save_parameters()
 
+    def landed_state(self) -> int:
+        if self.scenario is not None:
+            return mavlink.MAV_LANDED_STATE_IN_AIR if self.armed else \
+                mavlink.MAV_LANDED_STATE_ON_GROUND
+        return self.nav.landed_state
+
+    def snapshot(self) -> telemetry.VehicleSnapshot:
+        """The vehicle as the telemetry builders see it now."""
+        s = self.sample
+        hb = self._heartbeat()
+        cmd = self._omega_cmd if self.armed else (0.0,) * 8
+        throttle = math.sqrt(sum(w * w for w in cmd) / 8.0) / self.omega_max
+        home = self.nav.home or (0.0, 0.0, 0.0)
+        return telemetry.VehicleSnapshot(
+            time_boot_ms=self._boot_ms(), time_usec=s.time_usec if s else 0,
+            state=s.state if s else (math.nan,) * 12, omega_cmd=cmd, omega_max=self.omega_max,
+            home=self.home, home_ned=home, omega_measured=s.omega if s else None,
+            armed=self.armed, custom_mode=hb.custom_mode, system_status=hb.system_status,
+            landed_state=self.landed_state(), link_ok=self.link_ok and s is not None,
+            battery=self.battery_state, battery_charge_state=self.battery_monitor.level,
+            throttle=throttle, prearm_ok=self.arming_refusal() is None,
+            takeoff_height_m=self.parameters.get("MIS_TAKEOFF_ALT"),
+            load=min(1.0, self.compute.total / max(1, self.compute.count) * 1e-6 / self.period_s))
+
+    def _stream_message(self, name: str, snap: telemetry.VehicleSnapshot):
+        if name == "HEARTBEAT":
+            return self._heartbeat()
+        if name == "MISSION_CURRENT":
+            return self._mission_current()
+        return telemetry.BUILDERS[name](snap)
+
     def send_telemetry(self) -> None:
         now = time.monotonic()
         tel = self.telemetry
+        due = [name for name in tel.rates if tel.is_due(name, now)]
+        if not due:
+            return
         msgs = []
-        if tel.is_due("heartbeat", now):
-            msgs.append(self._heartbeat())
+        snap = None
+        for name in due:
+            if name == "STATS":
+                msgs.extend(self._stats_messages())
+                continue
+            if snap is None and name not in ("HEARTBEAT", "MISSION_CURRENT"):
+                snap = self.snapshot()
+            msgs.append(self._stream_message(name, snap))
+        self._send_gcs(*msgs)
+
+    def update_battery(self) -> None:
+        """Drain the simulated pack by the rotor speeds measured since the last state, and
+        act on its warning levels (PX4's COM_LOW_BAT_ACT)."""
         s = self.sample
-        if s is not None and tel.is_due("attitude", now):
-            x = s.state
-            msgs.append(mavlink.MAVLink_attitude_message(self._boot_ms(), x[3], x[4], x[5],
-                                                         x[9], x[10], x[11]))
-        if s is not None and tel.is_due("local_position", now):
-            x = s.state
-            msgs.append(mavlink.MAVLink_local_position_ned_message(
-                self._boot_ms(), x[0], x[1], x[2], x[6], x[7], x[8]))
-        if tel.is_due("stats", now):
-            msgs.extend(self._stats_messages())
-        if msgs:
-            for link in self.gcs:
-                link.send(*msgs)
+        if s is None or s.omega is None:
+            return
+        last, self._battery_usec = self._battery_usec, s.time_usec
+        if last is None or s.time_usec <= last:
+            return
+        self.battery_state = self.battery.update(s.omega, min(0.1, (s.time_usec - last) * 1e-6))
+        event = self.battery_monitor.update(self.battery_state.remaining)
+        if event is None:
+            return
+        self.say(event.text, event.severity)
+        action = self.parameters.get("COM_LOW_BAT_ACT")
+        level = event.level
+        critical = level >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        emergency = level >= mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+        flying = self.armed and self.scenario is None and self.nav.landed_state != ON_GROUND
+        if not flying:
+            return
+        if (action == 2 and critical) or (action == 3 and emergency):
+            self.nav.failsafe("land", self.nav_time(), s.state, "battery")
+        elif action == 3 and critical:
+            self.nav.failsafe("return", self.nav_time(), s.state, "battery")
 
     def _heartbeat(self):
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.armed and self.scenario is not None:
-            custom = modes.MISSION.custom_mode
+        if self.scenario is not None:
+            custom = (modes.MISSION if self.armed else modes.POSCTL).custom_mode
         else:
-            custom = modes.POSCTL.custom_mode
+            custom = self.nav.mode.custom_mode
         if self.aborted or (self.armed and not self.link_ok):
             status = mavlink.MAV_STATE_CRITICAL
         else:
@@ -766,6 +1083,9 @@ class FlightController:
         """One real-time cycle (after the wake)."""
         fresh = self.poll_simulator()
         self.check_link()
+        self.check_gcs_link()
+        if fresh:
+            self.update_battery()
         if not self.armed and self.scenario is not None and not self.finished \
                 and not self.aborted:
             if self.try_arm():
@@ -794,7 +1114,9 @@ class FlightController:
         s_before = self.sample.time_usec if self.sample is not None else None
         fresh = self.poll_simulator()
         self.check_link()
+        self.check_gcs_link()
         if fresh:
+            self.update_battery()
             s = self.sample
             if s.time_usec == s_before and s.time_usec == self._answered_usec \
                     and self._last_controls is not None:

@@ -715,6 +715,15 @@ class Navigator:
         self._set_plan(self._takeoff_plan(target), t, x)
         return None
 
+    def land(self, t: float, x, target=None) -> str | None:
+        """NAV_LAND: land here, or at ``target`` (NED north, east; None: here)."""
+        if not self.armed or self.landed_state == ON_GROUND:
+            return "not flying"
+        self._switch(modes.LAND, "land")
+        move = [_Move((target[0], target[1], None))] if target and target[0] is not None else []
+        self._set_plan(self._brake_then(*move, _Land()), t, x)
+        return None
+
     def reposition(self, t: float, x, target, speed: float | None = None) -> str | None:
         """DO_REPOSITION: go to ``target`` (NED; None components: keep) and hold there."""
         if not self.armed or self.landed_state == ON_GROUND:

@@ -212,6 +212,14 @@ class ParameterTable:
                 self._applied[i] = value_now
         return ok, value_now, reason
 
+    def reset(self) -> None:
+        """Every parameter back to its default (immediate ones in effect at once, on_arm
+        ones at the next arming)."""
+        for d in self.definitions:
+            self._values[d.index] = d.default
+            if d.apply != "on_arm":
+                self._applied[d.index] = d.default
+
     # ----------------------------------------------------------------- applying
     @property
     def pending(self) -> tuple[str, ...]:

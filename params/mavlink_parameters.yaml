@@ -135,6 +135,54 @@ parameters:
     apply: immediate
     unit: m
     description: Altitude above home at which the vehicle returns
+  - name: MPC_TKO_SPEED
+    type: REAL32
+    default: 1.5
+    min: 0.5
+    max: 5.0
+    apply: immediate
+    unit: m/s
+    description: Climb rate of a takeoff
+  - name: MPC_ACC_HOR
+    type: REAL32
+    default: 1.0
+    min: 0.5
+    max: 10.0
+    apply: immediate
+    unit: m/s^2
+    description: Acceleration and braking of the position demand along every leg
+  - name: NAV_ACC_RAD
+    type: REAL32
+    default: 2.0
+    min: 0.05
+    max: 200.0
+    apply: immediate
+    unit: m
+    description: Horizontal acceptance radius of a waypoint whose item gives none
+  - name: NAV_MC_ALT_RAD
+    type: REAL32
+    default: 0.8
+    min: 0.05
+    max: 10.0
+    apply: immediate
+    unit: m
+    description: Vertical acceptance radius of a waypoint
+  - name: COM_DISARM_LAND
+    type: REAL32
+    default: 2.0
+    min: 0.0
+    max: 20.0
+    apply: immediate
+    unit: s
+    description: Time after touchdown until the vehicle disarms
+  - name: COM_DISARM_PRFLT
+    type: REAL32
+    default: 10.0
+    min: 0.0
+    max: 60.0
+    apply: immediate
+    unit: s
+    description: Time armed on the ground without a takeoff until the vehicle disarms (0 never)
   - name: BAT_LOW_THR
     type: REAL32
     default: 0.15
@@ -150,6 +198,44 @@ parameters:
     below: BAT_LOW_THR
     apply: immediate
     description: Remaining battery fraction that counts as critical
+  - name: BAT_EMERGEN_THR
+    type: REAL32
+    default: 0.05
+    min: 0.03
+    max: 0.07
+    below: BAT_CRIT_THR
+    apply: immediate
+    description: Remaining battery fraction that counts as an emergency
+  - name: COM_LOW_BAT_ACT
+    type: INT32
+    default: 0
+    min: 0
+    max: 3
+    values: {0: warning, 2: land at critical, 3: return at critical and land at emergency}
+    apply: immediate
+    description: Action on a low battery (PX4 encoding)
+  - name: SIM_BAT_DRAIN
+    type: REAL32
+    default: 1800.0
+    min: 10.0
+    max: 36000.0
+    apply: immediate
+    unit: s
+    description: >-
+      Simulated battery: seconds to drain a full pack at hover power (all eight
+      rotors at the hover speed; the power scales with the sum of the rotor speeds
+      cubed). PX4's name; PX4 drains in this time whatever the vehicle does
+  - name: SIM_BAT_MIN_PCT
+    type: REAL32
+    default: 50.0
+    min: 0.0
+    max: 100.0
+    apply: immediate
+    unit: "%"
+    description: >-
+      Simulated battery: the remaining battery (fraction of its energy) never goes
+      below this (PX4's name, meaning and default, which keeps long simulations clear
+      of battery failsafes; raising it above the present value recharges the pack to it)
 
   # ------------------------------------------- sliding-mode controller (on_arm)
   - name: SMC_RHO

@@ -23,8 +23,27 @@ gcs_links:                     # PX4 SITL convention: vehicle port -> where the 
   - {name: api, local_port: 14580, remote_host: 127.0.0.1, remote_port: 14540}
 telemetry_hz:                  # streams on every GCS link
   heartbeat: 1.0
-  attitude: 50.0
-  local_position: 30.0
   stats: 1.0                   # NAMED_VALUE_FLOAT loop statistics
+  # Default rates (Hz) of the other streams; MAV_CMD_SET_MESSAGE_INTERVAL changes them.
+  # PX4's defaults for its "normal" MAVLink mode (mavlink_main.cpp,
+  # configure_streams_to_default), except ATTITUDE and LOCAL_POSITION_NED, faster here
+  # for scripts that plot or check the flight.  ESC_TELEMETRY_* carry the rotor speeds
+  # (PX4's ESC_STATUS, which pymavlink does not have).
+  streams:
+    SYS_STATUS: 1.0
+    EXTENDED_SYS_STATE: 1.0
+    ATTITUDE: 50.0
+    ATTITUDE_QUATERNION: 10.0
+    LOCAL_POSITION_NED: 30.0
+    GLOBAL_POSITION_INT: 5.0
+    GPS_RAW_INT: 5.0
+    HOME_POSITION: 0.5
+    VFR_HUD: 4.0
+    BATTERY_STATUS: 0.5
+    SERVO_OUTPUT_RAW: 1.0
+    ACTUATOR_OUTPUT_STATUS: 0.0
+    ESC_TELEMETRY_1_TO_4: 1.0
+    ESC_TELEMETRY_5_TO_8: 1.0
+    MISSION_CURRENT: 1.0
 realtime:
   spin_s: 0.0005               # sleep until this long before a deadline, then spin

@@ -24,3 +24,13 @@ rotor_map:
   roll:  [0, 0, -1, -1, 0, 0, 1, 1]
   pitch: [1, 1, 0, 0, -1, -1, 0, 0]
   yaw:   [-1, -1, 1, 1, -1, -1, 1, 1]
+# The flight battery: a 4S 5000 mAh LiPo (about 0.55 kg of the 1.3 kg).  Open-circuit
+# cell voltage linear in charge from cell_empty_v to cell_full_v; the terminal voltage
+# drops by current x cells x cell_internal_resistance_ohm.  How fast the simulated
+# pack drains is tuning: SIM_BAT_DRAIN, SIM_BAT_MIN_PCT (mavlink_parameters.yaml).
+battery:
+  cells: 4
+  capacity_mah: 5000
+  cell_full_v: 4.2
+  cell_empty_v: 3.5
+  cell_internal_resistance_ohm: 0.008

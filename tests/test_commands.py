@@ -117,7 +117,10 @@ def test_arm_hold_and_disarm_by_command(vehicle):
     assert positions and all(abs(p.z) < 0.1 and abs(p.x) < 0.1 for p in positions)  # it holds
     assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)[0] == M.MAV_RESULT_ACCEPTED
     assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 7.0)[0] == M.MAV_RESULT_DENIED
-    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)[0] == M.MAV_RESULT_ACCEPTED
+    # hovering (this profile has no ground): a plain disarm is refused, a forced one taken
+    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)[0] == M.MAV_RESULT_DENIED
+    assert command(vehicle, M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0,
+                   21196.0)[0] == M.MAV_RESULT_ACCEPTED
     beats = [m for m in collect(vehicle, 1.2) if m.get_type() == "HEARTBEAT"]
     assert beats and not beats[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
 
@@ -153,6 +156,7 @@ def test_disarm_in_the_air_needs_force():
                                 (0, 0, -9.8))
     fc.armed = True
     fc._hold = Reference(0.0, 0.0, 0.0, 0.0)
+    fc.nav.arm(0.0, fc.sample.state, rotors_stopped=False)
     assert not fc.landed()
     assert fc._arm_disarm(0.0, 0.0) == M.MAV_RESULT_DENIED and fc.armed
     assert fc._arm_disarm(0.0, float(21196)) == M.MAV_RESULT_ACCEPTED and not fc.armed

@@ -15,6 +15,7 @@ import yaml
 from autopilot.config import (
     EXIT_CONFIG_ERROR,
     MIN_RATE_HZ,
+    BatteryParams,
     ConfigError,
     ControllerParams,
     Params,
@@ -141,6 +142,17 @@ def test_loaded_values_are_typed_and_frozen():
         p.controller.rate_hz = 100.0
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.plant.ground = False
+
+
+def test_shipped_battery_is_a_4s_5000_mah_lipo():
+    b = load_params().vehicle.battery
+    assert isinstance(b, BatteryParams)
+    assert (b.cells, b.capacity_mah, b.cell_full_v, b.cell_empty_v) == (4, 5000.0, 4.2, 3.5)
+    assert b.cell_internal_resistance_ohm == 0.008
+    assert b.internal_resistance_ohm == pytest.approx(0.032)
+    assert type(b.cells) is int and type(b.capacity_mah) is float
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.cells = 6
 
 
 def test_the_copied_directory_loads_like_the_shipped_one(pdir):
@@ -289,6 +301,37 @@ BAD_VALUES = {
                                 "rotor_map", "singular"),
     "rotor map yaw all zero": ("vehicle.yaml", setter("rotor_map", "yaw", value=[0] * 8),
                                "rotor_map", "singular"),
+    "battery missing": ("vehicle.yaml", deleter("battery"), "battery", "missing"),
+    "battery not a mapping": ("vehicle.yaml", setter("battery", value=5000), "battery",
+                              "expected a mapping"),
+    "battery cells missing": ("vehicle.yaml", deleter("battery", "cells"), "battery.cells",
+                              "missing"),
+    "battery cells zero": ("vehicle.yaml", setter("battery", "cells", value=0), "battery.cells",
+                           ">= 1"),
+    "battery cells beyond BATTERY_STATUS": ("vehicle.yaml", setter("battery", "cells", value=15),
+                                            "battery.cells", "<= 14"),
+    "battery cells a float": ("vehicle.yaml", setter("battery", "cells", value=4.5),
+                              "battery.cells", "expected an integer"),
+    "battery capacity zero": ("vehicle.yaml", setter("battery", "capacity_mah", value=0),
+                              "battery.capacity_mah", "> 0"),
+    "battery capacity a string": ("vehicle.yaml",
+                                  setter("battery", "capacity_mah", value="5 Ah"),
+                                  "battery.capacity_mah", "expected a number"),
+    "battery full voltage nan": ("vehicle.yaml",
+                                 setter("battery", "cell_full_v", value=float("nan")),
+                                 "battery.cell_full_v", "finite"),
+    "battery full voltage too high": ("vehicle.yaml", setter("battery", "cell_full_v", value=42),
+                                      "battery.cell_full_v", "<= 5"),
+    "battery empty voltage zero": ("vehicle.yaml", setter("battery", "cell_empty_v", value=0.0),
+                                   "battery.cell_empty_v", "> 0"),
+    "battery empty not below full": ("vehicle.yaml", setter("battery", "cell_empty_v", value=4.2),
+                                     "battery.cell_empty_v", "below cell_full_v"),
+    "battery resistance negative": ("vehicle.yaml",
+                                    setter("battery", "cell_internal_resistance_ohm",
+                                           value=-0.001),
+                                    "battery.cell_internal_resistance_ohm", ">= 0"),
+    "battery unknown key": ("vehicle.yaml", setter("battery", "chemistry", value="LiPo"),
+                            "battery.chemistry", "unknown key"),
     # controller.yaml
     "controller rate 49 Hz": ("controller.yaml", setter("rate_hz", value=MIN_RATE_HZ - 1),
                               "rate_hz", ">= 50"),

@@ -84,10 +84,12 @@ def test_px4_parameters_have_px4_meanings_and_defaults(table):
               "NAV_DLL_ACT": 0, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0,
               "MPC_XY_CRUISE": 5.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.0,
               "MPC_LAND_SPEED": 0.7, "RTL_RETURN_ALT": 30.0, "BAT_LOW_THR": 0.15,
-              "BAT_CRIT_THR": 0.07}
+              "BAT_CRIT_THR": 0.07, "BAT_EMERGEN_THR": 0.05, "COM_LOW_BAT_ACT": 0,
+              "MPC_TKO_SPEED": 1.5, "COM_DISARM_LAND": 2.0, "COM_DISARM_PRFLT": 10.0,
+              "SIM_BAT_MIN_PCT": 50.0}
     assert {n: table.get(n) for n in expect} == expect
     ints = {"SYS_FAILURE_EN", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "MAV_SYS_ID",
-            "FC_RATE_HZ"}
+            "FC_RATE_HZ", "COM_LOW_BAT_ACT"}
     for d in table.definitions:
         assert d.type == ("INT32" if d.name in ints else "REAL32"), d.name
     assert dict(table.definition("NAV_DLL_ACT").values) == {
@@ -404,11 +406,19 @@ def entry(entries, name):
     return next(e for e in entries if e["name"] == name)
 
 
+def shipped_index(name: str) -> int:
+    """A parameter's index: its position in the shipped table file."""
+    return [e["name"] for e in shipped_spec()["parameters"]].index(name)
+
+
+RHO, DELTA = shipped_index("SMC_RHO"), shipped_index("SMC_DELTA")
+
+
 @pytest.mark.parametrize("change, key, reason", [
     (lambda es: entry(es, "SMC_RHO").update(name="SMC_RHO_TOO_LONG_NAME"),
-     "parameters[15].name", "must be 1 to 16 characters"),
+     f"parameters[{RHO}].name", "must be 1 to 16 characters"),
     (lambda es: entry(es, "SMC_DELTA").update(name="SMC_RHO"),
-     "parameters[16].name", "duplicate name SMC_RHO (also parameters[15])"),
+     f"parameters[{DELTA}].name", f"duplicate name SMC_RHO (also parameters[{RHO}])"),
     (lambda es: entry(es, "SMC_RHO").update(type="REAL64"),
      "parameters.SMC_RHO.type", "must be one of INT32, REAL32"),
     (lambda es: entry(es, "SMC_RHO").update(apply="sometimes"),
@@ -454,7 +464,7 @@ def entry(entries, name):
     (lambda es: entry(es, "SMC_RHO").pop("description"),
      "parameters.SMC_RHO.description", "missing"),
     (lambda es: entry(es, "SMC_RHO").update(name="SMC RHO"),
-     "parameters[15].name", "only letters, digits and _"),
+     f"parameters[{RHO}].name", "only letters, digits and _"),
     (lambda es: entry(es, "FC_RATE_HZ").update(source="controller.sliding_mode.delta"),
      "parameters.FC_RATE_HZ.source", "is not an integer"),
 ])
