@@ -98,16 +98,30 @@ def start_autopilot(procs, sim_port, gcs_local, gcs_remote, *extra):
     return p
 
 
-@pytest.fixture
-def vehicle(procs):
-    """A disarmed octo-autopilot beside an octo-sim, and a GCS link to it (system 255,
-    component 190) bound where the vehicle's GCS link sends."""
+def _vehicle(procs, *profile):
     from autopilot.mavlink_udp import MavlinkUdp
     sim_port, gcs_local, gcs_remote = free_udp_ports(3)
     gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
-    start_sim(procs, sim_port)
-    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
+    start_sim(procs, sim_port, *profile)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, *profile)
     assert fc.wait_for("simulator link up", 10.0), fc.output()
     gcs.autopilot = fc
+    return gcs
+
+
+@pytest.fixture
+def vehicle(procs):
+    """A disarmed octo-autopilot beside an octo-sim hovering in the paper's groundless
+    world, and a GCS link to it (system 255, component 190) bound where the vehicle's GCS
+    link sends."""
+    gcs = _vehicle(procs)
+    yield gcs
+    gcs.close()
+
+
+@pytest.fixture
+def grounded_vehicle(procs):
+    """As ``vehicle``, on the realistic profile: resting on the ground, rotors stopped."""
+    gcs = _vehicle(procs, "--profile", "realistic")
     yield gcs
     gcs.close()

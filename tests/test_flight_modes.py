@@ -1,0 +1,206 @@
+"""Flights driven from a ground station with pymavlink, against the real processes (an
+octo-autopilot and an octo-sim on the realistic profile, starting on the ground): arming,
+takeoff, modes, a mission flown to the end, landing with auto-disarm, offboard, and the
+refusals."""
+
+import math
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot import hil, modes
+from autopilot.config import load_sitl
+
+SITL = load_sitl()
+HOME = hil.Home(SITL.home_lat_deg, SITL.home_lon_deg, SITL.home_alt_m)
+
+
+class Ground:
+    """A pymavlink ground station on the vehicle's GCS link that keeps the latest message
+    of each type."""
+
+    def __init__(self, link):
+        self.link = link
+        self.latest: dict = {}
+        self.seen: list = []
+
+    def pump(self, seconds=0.0):
+        end = time.monotonic() + seconds
+        while True:
+            for msgs, _ in self.link.receive():
+                for m in msgs:
+                    self.latest[m.get_type()] = m
+                    self.seen.append(m)
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.005)
+
+    def wait(self, predicate, timeout, what):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.pump(0.02)
+            if predicate(self):
+                return
+        raise AssertionError(f"not {what} within {timeout} s; last: "
+                             f"{ {k: str(v) for k, v in self.latest.items()} }\n"
+                             f"{self.link.autopilot.output()}")
+
+    def command(self, cmd, *params):
+        p = list(params) + [0.0] * (7 - len(params))
+        start = len(self.seen)
+        self.link.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            self.pump(0.02)
+            acks = [m for m in self.seen[start:] if m.get_type() == "COMMAND_ACK"
+                    and m.command == cmd]
+            if acks:
+                self.pump(0.1)
+                acks = [m for m in self.seen[start:] if m.get_type() == "COMMAND_ACK"
+                        and m.command == cmd]
+                assert len(acks) == 1
+                return acks[0].result
+        raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+    def texts(self):
+        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]
+
+    def mode(self):
+        hb = self.latest.get("HEARTBEAT")
+        return modes.from_custom_mode(hb.custom_mode) if hb else None
+
+    def armed(self):
+        hb = self.latest.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def height(self):
+        return self.latest["GLOBAL_POSITION_INT"].relative_alt * 1e-3
+
+    def landed_state(self):
+        ext = self.latest.get("EXTENDED_SYS_STATE")
+        return ext.landed_state if ext else None
+
+    def set_mode(self, mode):
+        return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            mode.main, mode.sub)
+
+    def upload(self, items):
+        self.link.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+        for it in items:
+            self.wait(lambda g, seq=it.seq: any(m.get_type() == "MISSION_REQUEST_INT"
+                                                and m.seq == seq for m in g.seen[-50:]),
+                      3.0, f"asked for item {it.seq}")
+            self.link.send(it)
+        self.wait(lambda g: "MISSION_ACK" in g.latest, 3.0, "mission acknowledged")
+        return self.latest.pop("MISSION_ACK").type
+
+
+def item(seq, north, east, alt, command=M.MAV_CMD_NAV_WAYPOINT, hold=0.0, radius=0.5):
+    lat, lon, _ = hil.ned_to_global(HOME, north, east, 0.0)
+    return M.MAVLink_mission_item_int_message(
+        1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 1, hold, radius, 0.0,
+        math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), alt, 0)
+
+
+def test_takeoff_mission_and_landing_from_the_ground(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "EXTENDED_SYS_STATE" in g.latest and "HEARTBEAT" in g.latest, 5.0,
+           "telemetry")
+    assert g.landed_state() == M.MAV_LANDED_STATE_ON_GROUND
+    assert g.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6,
+                     HOME.alt_m + 3.0) == M.MAV_RESULT_DENIED           # not armed
+    assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.armed(), 2.0, "armed")
+    assert g.latest["ESC_TELEMETRY_1_TO_4"].rpm[0] < 100               # still stopped
+    # param7 is AMSL (PX4): 3 m above home
+    assert g.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6,
+                     HOME.alt_m - 10.0) == M.MAV_RESULT_DENIED          # below home
+    assert any("is below home" in t for t in g.texts())
+    assert g.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6,
+                     HOME.alt_m + 3.0) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.TAKEOFF, 2.0, "in AUTO.TAKEOFF")
+    g.wait(lambda g: g.mode() == modes.LOITER, 15.0, "holding after the takeoff")
+    g.pump(1.0)
+    assert abs(g.height() - 3.0) < 0.2
+    assert g.landed_state() == M.MAV_LANDED_STATE_IN_AIR
+    # a square mission, 5 m sides, and back
+    items = [item(0, 5.0, 0.0, 3.0), item(1, 5.0, 5.0, 3.0, hold=1.0), item(2, 0.0, 5.0, 4.0),
+             item(3, 0.0, 0.0, 3.0)]
+    assert g.upload(items) == M.MAV_MISSION_ACCEPTED
+    assert g.command(M.MAV_CMD_MISSION_START, 0, 3) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.MISSION, 2.0, "in AUTO.MISSION")
+
+    def reached(g):
+        return [m.seq for m in g.seen if m.get_type() == "MISSION_ITEM_REACHED"]
+    g.wait(lambda g: reached(g) == [0, 1, 2, 3], 60.0, "every item reached")
+    g.wait(lambda g: g.mode() == modes.LOITER, 5.0, "holding after the mission")
+    current = g.latest["MISSION_CURRENT"]
+    assert current.total == 4 and current.mission_state == M.MISSION_STATE_COMPLETE
+    g.pump(2.0)
+    pos = g.latest["LOCAL_POSITION_NED"]
+    assert math.hypot(pos.x, pos.y) < 0.5 and abs(pos.z + 3.0) < 0.3
+    # land here: touchdown, motors stopped, disarmed by itself
+    assert g.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.LAND, 2.0, "in AUTO.LAND")
+    g.wait(lambda g: not g.armed(), 25.0, "disarmed after landing")
+    assert g.landed_state() == M.MAV_LANDED_STATE_ON_GROUND
+    assert "landed" in g.texts()
+    assert abs(g.height()) < 0.1
+
+
+def test_modes_and_their_refusals(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    assert g.mode() == modes.POSCTL
+    assert g.set_mode(modes.MISSION) == M.MAV_RESULT_DENIED             # no mission
+    assert any("no mission uploaded" in t for t in g.texts())
+    assert g.set_mode(modes.OFFBOARD) == M.MAV_RESULT_DENIED            # no setpoints
+    assert g.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                     5, 0) == M.MAV_RESULT_DENIED                         # ACRO: not flown
+    assert g.command(M.MAV_CMD_DO_CHANGE_SPEED, 1, 50.0) == M.MAV_RESULT_DENIED
+    assert g.command(M.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0) == M.MAV_RESULT_ACCEPTED
+    assert g.set_mode(modes.ALTCTL) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.ALTCTL, 2.0, "ALTCTL in the heartbeat")
+    # QGC's way: the SET_MODE message, no ack
+    g.link.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                           modes.LOITER.custom_mode))
+    g.wait(lambda g: g.mode() == modes.LOITER, 2.0, "AUTO.LOITER in the heartbeat")
+    assert g.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_DENIED          # not flying
+    assert g.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, 0, 0,
+                     math.nan) == M.MAV_RESULT_DENIED
+    assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 1) == M.MAV_RESULT_FAILED   # no file
+    assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 7) == M.MAV_RESULT_DENIED
+    # TIMESYNC is answered with our clock, and the request's ts1 echoed
+    g.link.send(M.MAVLink_timesync_message(0, 123456789))
+    g.wait(lambda g: "TIMESYNC" in g.latest, 2.0, "a TIMESYNC answer")
+    assert g.latest["TIMESYNC"].ts1 == 123456789 and g.latest["TIMESYNC"].tc1 > 0
+    assert g.link.autopilot.p.poll() is None
+
+
+def test_offboard_velocity_then_the_stream_stops_and_it_holds(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
+    assert g.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.LOITER, 15.0, "holding after the takeoff")
+
+    def setpoint():      # 1 m/s north, velocity only
+        g.link.send(M.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111000111, 0, 0, 0, 1.0, 0.0, 0.0,
+            0, 0, 0, 0, 0))
+    for _ in range(5):
+        setpoint()
+        g.pump(0.05)
+    assert g.set_mode(modes.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    end = time.monotonic() + 4.0
+    while time.monotonic() < end:
+        setpoint()
+        g.pump(0.05)
+    assert g.mode() == modes.OFFBOARD
+    assert abs(g.latest["LOCAL_POSITION_NED"].vx - 1.0) < 0.2
+    # the stream stops: COM_OBL_RC_ACT 0 holds position (POSCTL)
+    g.wait(lambda g: g.mode() == modes.POSCTL, 3.0, "the offboard-loss failsafe")
+    assert any("offboard setpoints lost" in t for t in g.texts())
+    g.pump(4.0)
+    assert abs(g.latest["LOCAL_POSITION_NED"].vx) < 0.2
+    assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_DENIED   # flying
