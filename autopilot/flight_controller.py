@@ -607,6 +607,9 @@ class FlightController:
             self._stream_parameters()
         if self.missions.busy and self._mission_link is not None:
             self._mission_link.send(*self.missions.tick(time.monotonic()))
+        events = self.nav.take_events()
+        if events:
+            self._nav_events(events)
 
     def _for_us(self, msg) -> bool:
         return (msg.target_system in (0, self.sitl.system_id)

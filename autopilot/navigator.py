@@ -461,6 +461,12 @@ class Navigator:
     def emit(self, kind: str, value=None, text: str = "") -> None:
         self._events.append(NavEvent(kind, value, text))
 
+    def take_events(self) -> list[NavEvent]:
+        """The events of the requests since the last step (a request made while disarmed
+        is not followed by a step)."""
+        events, self._events = self._events, []
+        return events
+
     def say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         self.emit("say", severity, text)
 

@@ -40,3 +40,73 @@ def test_mavproxy_sees_the_vehicle_and_fetches_every_parameter(procs, tmp_path):
     finally:
         mp.kill()
         mp.wait()
+
+
+class MavProxy:
+    """MAVProxy in a subprocess, driven through its command line on stdin."""
+
+    def __init__(self, port, cwd):
+        self.p = subprocess.Popen([MAVPROXY, f"--master=udpin:127.0.0.1:{port}"], cwd=cwd,
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: self.lines.extend(iter(self.p.stdout.readline, "")),
+                         daemon=True).start()
+
+    def send(self, line):
+        self.p.stdin.write(line + "\n")
+        self.p.stdin.flush()
+
+    def wait_for(self, text, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def output(self):
+        return "".join(self.lines)
+
+    def close(self):
+        self.p.kill()
+        self.p.wait()
+
+
+def test_mavproxy_arms_changes_mode_and_flies_a_waypoint_file(procs, tmp_path):
+    """MAVProxy's own commands: ``wp load`` a QGC WPL 110 file, ``arm throttle``, a mode
+    change (``long MAV_CMD_DO_SET_MODE``: its ``mode NAME`` is broken for PX4 vehicles,
+    SPEC §11) and the mission flown to its landing."""
+    from autopilot import hil
+    sitl = load_sitl()
+    home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
+    north, east, _ = hil.ned_to_global(home, 4.0, 3.0, 0.0)
+    # PX4 has no home item: the file starts with the takeoff (MAVProxy uploads every line)
+    (tmp_path / "square.txt").write_text(
+        "QGC WPL 110\n"
+        "0\t1\t3\t22\t0\t0\t0\t0\t0\t0\t3\t1\n"
+        f"1\t0\t3\t16\t0\t0.5\t0\t0\t{north:.7f}\t{home.lon_deg:.7f}\t3\t1\n"
+        f"2\t0\t3\t16\t0\t0.5\t0\t0\t{north:.7f}\t{east:.7f}\t3\t1\n"
+        "3\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1\n")
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    start_sim(procs, sim_port, "--profile", "realistic")
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, "--profile", "realistic")
+    mp = MavProxy(gcs_remote, tmp_path)
+    try:
+        assert mp.wait_for("Received", 30.0), mp.output()
+        mp.send("wp load square.txt")
+        assert mp.wait_for("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 10.0), mp.output()
+        mp.send("long MAV_CMD_DO_SET_MODE 1 4 3")          # AUTO.LOITER
+        assert mp.wait_for("DO_SET_MODE: ACCEPTED", 5.0), mp.output()
+        assert fc.wait_for("mode AUTO.LOITER", 5.0), fc.output()
+        mp.send("arm throttle")
+        assert mp.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0), mp.output()
+        mp.send("long MAV_CMD_MISSION_START")
+        assert mp.wait_for("MISSION_START: ACCEPTED", 5.0), mp.output()
+        assert fc.wait_for("mission item 3 reached", 60.0), fc.output()
+        assert fc.wait_for("disarmed: landed", 10.0), fc.output()
+        assert mp.wait_for("DISARMED", 5.0), mp.output()
+        for seq in range(4):
+            assert f"mission item {seq} reached" in fc.output()
+    finally:
+        mp.close()

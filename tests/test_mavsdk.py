@@ -75,8 +75,10 @@ class Flight:
 
     def context(self):
         """The last lines of the vehicle and of MAVSDK, for an assertion message."""
+        sim = "\n".join(self.procs[0].lines[-10:]) if self.procs else ""
         fc = "\n".join(self.fc.lines[-25:]) if self.fc else ""
-        return f"\n--- octo-autopilot:\n{fc}\n--- MAVSDK:\n" + "\n".join(self.log[-25:])
+        return (f"\n--- octo-sim:\n{sim}\n--- octo-autopilot:\n{fc}\n--- MAVSDK:\n"
+                + "\n".join(self.log[-25:]))
 
 
 async def bounded(awaitable, timeout, what):
