@@ -10,6 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot import hil, modes
 from autopilot.config import load_sitl
+from autopilot.parameters import encode_value
 
 SITL = load_sitl()
 HOME = hil.Home(SITL.home_lat_deg, SITL.home_lon_deg, SITL.home_alt_m)
@@ -83,6 +84,23 @@ class Ground:
     def set_mode(self, mode):
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                             mode.main, mode.sub)
+
+    def set_param(self, name, value, param_type=M.MAV_PARAM_TYPE_REAL32):
+        start = len(self.seen)
+        self.link.send(M.MAVLink_param_set_message(1, 1, name.encode(),
+                                                   encode_value(value, param_type), param_type))
+        self.wait(lambda g: any(m.get_type() == "PARAM_VALUE" and m.param_id == name
+                                for m in g.seen[start:]), 3.0, f"{name} answered")
+
+    def beat(self):
+        self.link.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
+                                                   0, 0, 0, 3))
+
+    def take_off(self, height):
+        assert self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
+        assert self.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 6,
+                            HOME.alt_m + height) == M.MAV_RESULT_ACCEPTED
+        self.wait(lambda g: g.mode() == modes.LOITER, 15.0, "holding after the takeoff")
 
     def upload(self, items):
         self.link.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
@@ -204,3 +222,68 @@ def test_offboard_velocity_then_the_stream_stops_and_it_holds(grounded_vehicle):
     g.pump(4.0)
     assert abs(g.latest["LOCAL_POSITION_NED"].vx) < 0.2
     assert g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_DENIED   # flying
+
+
+def test_reposition_then_rtl_returns_home_at_the_return_altitude_and_lands(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    g.set_param("RTL_RETURN_ALT", 4.0)
+    g.take_off(2.0)
+    # DO_REPOSITION as COMMAND_INT (QGC's "go to location"), 6 m north, 2.5 m above home
+    lat, lon, _ = hil.ned_to_global(HOME, 6.0, 0.0, 0.0)
+    g.link.send(M.MAVLink_command_int_message(
+        1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0, -1,
+        M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, int(round(lat * 1e7)),
+        int(round(lon * 1e7)), 2.5))
+    g.wait(lambda g: any(m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_DO_REPOSITION
+                         and m.result == M.MAV_RESULT_ACCEPTED for m in g.seen), 2.0,
+           "DO_REPOSITION accepted")
+    g.wait(lambda g: abs(g.latest["LOCAL_POSITION_NED"].x - 6.0) < 0.3
+           and abs(g.height() - 2.5) < 0.2, 20.0, "at the new position")
+    assert g.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: g.mode() == modes.RTL, 2.0, "in AUTO.RTL")
+    g.wait(lambda g: not g.armed(), 40.0, "landed and disarmed at home")
+    heights = [m.relative_alt * 1e-3 for m in g.seen if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert 3.8 < max(heights) < 4.5                    # climbed to RTL_RETURN_ALT first
+    pos = g.latest["LOCAL_POSITION_NED"]
+    assert math.hypot(pos.x, pos.y) < 0.3 and abs(pos.z) < 0.1
+
+
+def test_gcs_link_loss_triggers_nav_dll_act(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    g.set_param("COM_DL_LOSS_T", 5, M.MAV_PARAM_TYPE_INT32)
+    g.set_param("NAV_DLL_ACT", 3, M.MAV_PARAM_TYPE_INT32)             # land
+    g.beat()
+    g.take_off(2.0)
+    for _ in range(20):                                 # a GCS that is there ...
+        g.beat()
+        g.pump(0.1)
+    assert g.mode() == modes.LOITER
+    t0 = time.monotonic()                               # ... and then is not
+    g.wait(lambda g: g.mode() == modes.LAND, 8.0, "the link-loss failsafe")
+    assert time.monotonic() - t0 > 4.0
+    assert any("GCS link lost" in t for t in g.texts())
+    g.wait(lambda g: not g.armed(), 20.0, "landed and disarmed")
+    g.beat()
+    g.wait(lambda g: any("GCS link regained" in t for t in g.texts()), 2.0, "regained")
+
+
+def test_the_battery_runs_down_warns_and_lands_at_critical(grounded_vehicle):
+    g = Ground(grounded_vehicle)
+    g.wait(lambda g: "BATTERY_STATUS" in g.latest, 5.0, "BATTERY_STATUS")
+    assert g.latest["BATTERY_STATUS"].battery_remaining == 100
+    g.set_param("SIM_BAT_MIN_PCT", 0.0)
+    g.set_param("SIM_BAT_DRAIN", 25.0)                 # a full pack lasts 25 s of hover
+    g.set_param("COM_LOW_BAT_ACT", 2, M.MAV_PARAM_TYPE_INT32)        # land at critical
+    g.take_off(2.0)
+    g.wait(lambda g: any("Low battery" in t for t in g.texts()), 30.0, "the low warning")
+    assert g.mode() == modes.LOITER
+    g.wait(lambda g: g.mode() == modes.LAND, 10.0, "landing at critical")
+    assert any("Critical battery" in t for t in g.texts())
+    g.wait(lambda g: not g.armed(), 20.0, "landed and disarmed")
+    remaining = [m.battery_remaining for m in g.seen if m.get_type() == "BATTERY_STATUS"]
+    assert remaining == sorted(remaining, reverse=True) and remaining[-1] < 10
+    status = g.latest["SYS_STATUS"]
+    assert status.battery_remaining == remaining[-1] or abs(
+        status.battery_remaining - remaining[-1]) <= 2
