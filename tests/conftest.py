@@ -98,12 +98,12 @@ def start_autopilot(procs, sim_port, gcs_local, gcs_remote, *extra):
     return p
 
 
-def _vehicle(procs, *profile):
+def _vehicle(procs, *profile, autopilot_args=()):
     from autopilot.mavlink_udp import MavlinkUdp
     sim_port, gcs_local, gcs_remote = free_udp_ports(3)
     gcs = MavlinkUdp(("127.0.0.1", gcs_remote), ("127.0.0.1", gcs_local), 255, 190)
     start_sim(procs, sim_port, *profile)
-    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, *profile)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, *profile, *autopilot_args)
     assert fc.wait_for("simulator link up", 10.0), fc.output()
     gcs.autopilot = fc
     return gcs

@@ -287,3 +287,21 @@ def test_the_battery_runs_down_warns_and_lands_at_critical(grounded_vehicle):
     status = g.latest["SYS_STATUS"]
     assert status.battery_remaining == remaining[-1] or abs(
         status.battery_remaining - remaining[-1]) <= 2
+
+
+def test_preflight_storage_reads_writes_and_resets_the_parameter_file(procs, tmp_path):
+    from conftest import _vehicle
+    path = tmp_path / "params.yaml"
+    g = Ground(_vehicle(procs, autopilot_args=("--param-file", str(path))))
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    g.set_param("MPC_XY_CRUISE", 3.0)
+    assert "MPC_XY_CRUISE: 3" in path.read_text()
+    path.write_text("MPC_XY_CRUISE: 4.0\n")             # edited by hand
+    assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 0) == M.MAV_RESULT_ACCEPTED     # read
+    g.link.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_XY_CRUISE", -1))
+    g.wait(lambda g: g.latest.get("PARAM_VALUE") is not None
+           and g.latest["PARAM_VALUE"].param_value == 4.0, 2.0, "the file's value")
+    assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 2) == M.MAV_RESULT_ACCEPTED     # reset
+    assert "MPC_XY_CRUISE" not in path.read_text()
+    assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 1) == M.MAV_RESULT_ACCEPTED     # write
+    g.link.close()

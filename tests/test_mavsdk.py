@@ -40,8 +40,9 @@ pytestmark = pytest.mark.skipif(
     reason=f"MAVSDK's native binding (mavsdk>=4.1, in the test extra) is not usable here: "
            f"{MAVSDK_MISSING}")
 
-# Extra command-line arguments of the two processes for a flight from the ground.
-PROFILE = "realistic"  # flat ground at z = 0, so the vehicle can land on it
+# Extra command-line arguments of the two processes: the realistic profile has flat ground
+# at z = 0, where the vehicle starts resting with its rotors stopped and lands again.
+PROFILE = "realistic"
 SIM_ARGS = ("--profile", PROFILE)
 AUTOPILOT_ARGS = ("--profile", PROFILE)
 
@@ -74,7 +75,7 @@ class Flight:
             pytest.skip(f"needs {step!r}, which {by} did not reach")
 
     def context(self):
-        """The last lines of the vehicle and of MAVSDK, for an assertion message."""
+        """The last lines of both processes and of MAVSDK, for an assertion message."""
         sim = "\n".join(self.procs[0].lines[-10:]) if self.procs else ""
         fc = "\n".join(self.fc.lines[-25:]) if self.fc else ""
         return (f"\n--- octo-sim:\n{sim}\n--- octo-autopilot:\n{fc}\n--- MAVSDK:\n"
