@@ -366,6 +366,7 @@ class FdiParams:
     smoothing_time_s: float
     degraded_below: float
     failed_below: float
+    max_command_delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -424,6 +425,7 @@ def parse_controller(data: Mapping, file: str | Path) -> ControllerParams:
         smoothing_time_s=fd.number("smoothing_time_s", lo=0.0),
         degraded_below=fd.number("degraded_below", lo=0.0, hi=1.0),
         failed_below=fd.number("failed_below", lo=0.0, hi=1.0),
+        max_command_delay_s=fd.number("max_command_delay_s", lo=0.0, hi=0.5),
     )
     fd.finish()
     if fdi.failed_below >= fdi.degraded_below:

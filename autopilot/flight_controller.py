@@ -18,23 +18,41 @@ Vehicle time is the time since arming: in lockstep the simulator's ``time_usec``
 (the simulator starts its clock when the vehicle arms), in real time the
 controller's own cycles since arming.  A scenario's setpoint schedule runs on it.
 
-The GCS links follow the PX4 SITL convention (SPEC §11) and carry HEARTBEAT,
-ATTITUDE, LOCAL_POSITION_NED, STATUSTEXT and the loop statistics as
-NAMED_VALUE_FLOAT at ``telemetry_hz.stats``: ``PERR_P99``, ``PERR_MAX`` (period
-error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed periods),
-``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost by
-sequence).  Every COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK:
-``REQUEST_MESSAGE`` (AUTOPILOT_VERSION, HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED,
-MISSION_CURRENT; the message follows the ACK), ``REQUEST_AUTOPILOT_CAPABILITIES`` and
-``SET_MESSAGE_INTERVAL`` (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED) and
-``COMPONENT_ARM_DISARM`` (pre-arm checks; without a scenario the armed vehicle holds
-where it is; disarming in the air needs param2 = 21196) are served; bad
-parameters are ``DENIED``; every other command is ``UNSUPPORTED`` for now.  MAVLink
-FTP requests are answered with a NAK (``UnknownCommand``): clients fall back at once.
+The GCS links follow the PX4 SITL convention (SPEC §11).  They carry HEARTBEAT, the
+telemetry of :mod:`autopilot.telemetry` at the rates of ``params/sitl.yaml``
+(``telemetry_hz``; SET_MESSAGE_INTERVAL changes them), MISSION_CURRENT, STATUSTEXT
+and the loop statistics as NAMED_VALUE_FLOAT at ``telemetry_hz.stats``: ``PERR_P99``,
+``PERR_MAX`` (period error, us), ``COMP_P99`` (compute time, us), ``MISSED`` (missed
+periods), ``SIM_STALE`` (states dropped as stale), ``SIM_LOST`` (simulator frames lost
+by sequence).
 
-Missions: the mission protocol of :mod:`autopilot.mission` (upload, download,
-clear, set current) on the link a transfer came from.  Flying a mission is not
-part of the controller yet.
+Flying.  With a scenario, its setpoint schedule is the reference from arming (at once)
+to its end.  Without one, :class:`autopilot.navigator.Navigator` moves the reference
+in the PX4 flight modes; the controller runs it every control period and acts on its
+events (mode changes, mission progress as MISSION_CURRENT and MISSION_ITEM_REACHED,
+touchdown, auto-disarm).  While the navigator keeps the motors stopped on the ground
+the core is not run, and it is engaged again, bumplessly, when the vehicle takes off.
+
+Commands.  Every COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK:
+REQUEST_MESSAGE (the message follows the ACK), REQUEST_AUTOPILOT_CAPABILITIES,
+SET_MESSAGE_INTERVAL, COMPONENT_ARM_DISARM (pre-arm checks; disarming in the air needs
+param2 = 21196), PREFLIGHT_STORAGE and the navigation commands (DO_SET_MODE,
+NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, DO_REPOSITION, MISSION_START,
+DO_CHANGE_SPEED; their parameters are read by :mod:`autopilot.command_params`).  Bad
+parameters or a request the vehicle cannot follow now are ``DENIED`` with a STATUSTEXT
+that says why; every other command is ``UNSUPPORTED``.  The SET_MODE message and
+SET_POSITION_TARGET_LOCAL_NED are followed without an answer (a refusal is a
+rate-limited STATUSTEXT); TIMESYNC requests are answered.  MAVLink FTP requests get a
+NAK (``UnknownCommand``): clients fall back at once.
+
+Failsafes.  The simulator link's loss disarms.  Without a scenario: the GCS link's loss
+(no GCS HEARTBEAT for ``COM_DL_LOSS_T`` after one was heard) takes ``NAV_DLL_ACT``; a
+battery level (the simulated pack of :mod:`autopilot.battery`, drained by the measured
+rotor speeds) takes ``COM_LOW_BAT_ACT``; the navigator handles the offboard loss.
+
+Missions: the mission protocol of :mod:`autopilot.mission` (upload, download, clear,
+set current) on the link a transfer came from; an accepted upload or a clear goes to
+the navigator.
 
 Parameters (the MAVLink parameter protocol; the table is
 ``params/mavlink_parameters.yaml``, the logic :mod:`autopilot.parameters`).  Only
@@ -1060,7 +1078,10 @@ class FlightController:
             custom = (modes.MISSION if self.armed else modes.POSCTL).custom_mode
         else:
             custom = self.nav.mode.custom_mode
-        if self.aborted or (self.armed and not self.link_ok):
+        battery_critical = (self.battery_monitor.level
+                            >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        if self.aborted or (self.armed and (not self.link_ok or battery_critical
+                                            or self._gcs_lost)):
             status = mavlink.MAV_STATE_CRITICAL
         else:
             status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY

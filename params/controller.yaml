@@ -36,6 +36,10 @@ fdi:                         # SPEC §9: effectiveness from measured vs expected
   cusum_threshold: 6.0
   # Time constant of the estimate's smoothing between detected changes (s).
   smoothing_time_s: 0.2
+  # The command a rotor follows may reach it this late (a loaded machine, a slow link):
+  # the measured speed is judged against each of the commands of that window, so a
+  # step command taking effect late is not read as a failure (SPEC §9).
+  max_command_delay_s: 0.02
   # A rotor is reported degraded below this estimate, failed at or below `failed_below`.
   degraded_below: 0.8
   failed_below: 0.05

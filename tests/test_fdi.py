@@ -95,6 +95,13 @@ def test_estimate_held_when_the_command_is_too_small(paper_params):
     slow = paper_params.controller.fdi.min_expected_speed * 0.5
     w = fdi.update([0.0] * 8, [slow] * 8, DT)     # rotors read 0 but were told almost nothing
     assert w == (1.0,) * 8
+    # then told to hover: rotor 1 stays at 0.  Until the slow command has left the window
+    # of late commands, that could be the command not having reached it yet ...
+    window = math.ceil(paper_params.controller.fdi.max_command_delay_s / DT)
+    for _ in range(window):
+        w = fdi.update([0.0] + [HOVER] * 7, [HOVER] * 8, DT)
+        assert w[0] == 1.0
+    # ... after that it is a failure, at once
     w = fdi.update([0.0] + [HOVER] * 7, [HOVER] * 8, DT)
     assert w[0] == 0.0
 
@@ -105,3 +112,40 @@ def test_reset_forgets(paper_params):
     assert fdi.w == (0.0,) * 8
     fdi.reset()
     assert fdi.w == (1.0,) * 8
+
+
+def spin_up(fdi, tau, delay_periods, steps=200, noise=1.0, w_true=1.0, seed=4):
+    """From rest, a step command to the hover speed that reaches the rotors
+    ``delay_periods`` late (a loaded machine, a slow link); returns the w history."""
+    rng = np.random.default_rng(seed)
+    omega = [0.0] * 8
+    applied = [[0.0] * 8] * delay_periods      # what reaches the rotors, late
+    previous = [0.0] * 8                        # at rest the rotors were told 0
+    history = []
+    for _ in range(steps):
+        cmd = [HOVER] * 8
+        applied.append(cmd)
+        in_effect = applied.pop(0)
+        omega = [lagged_rotor(o, math.sqrt(w_true) * c, tau) for o, c in zip(omega, in_effect)]
+        # the FDI gets the command of the period just flown, as the core passes it
+        history.append(fdi.update([abs(o + noise * rng.normal()) for o in omega], previous,
+                                  DT))
+        previous = cmd
+    return np.array(history)
+
+
+@pytest.mark.parametrize("delay_periods", [1, 2, 4, 8])
+def test_a_command_that_takes_effect_late_is_not_a_failure(realistic_params, delay_periods):
+    fdi = RotorSpeedFdi(realistic_params.controller.fdi, 0.030)
+    hist = spin_up(fdi, 0.030, delay_periods)
+    assert hist.min() > 0.9, (delay_periods, hist.min(axis=0))
+    assert fdi.changes == 0
+
+
+def test_a_rotor_dead_from_the_start_is_still_found_through_the_delay_allowance(
+        realistic_params):
+    fdi = RotorSpeedFdi(realistic_params.controller.fdi, 0.030)
+    hist = spin_up(fdi, 0.030, 2, w_true=0.0)
+    allowance = realistic_params.controller.fdi.max_command_delay_s
+    settled = int(round(allowance / DT)) + 20
+    assert np.all(hist[settled:] <= 0.05)

@@ -21,11 +21,22 @@ level than the old) and averages the samples that follow until the smoothing
 filter is the slower of the two.
 ``w_i = clip(eta_hat, 0, 1)^2``.
 Below ``min_expected_speed`` the ratio is not judged and the estimate is held.
+
+Late commands.  The command applied over the last period may reach the rotor late (the
+simulator link, a loaded machine).  So the measured change is judged against every
+command of the last ``max_command_delay_s``: the rotor is taken to follow the one of
+them (between their smallest and largest value, ``c_lo .. c_hi``) that best explains
+it, ``c_eff = clip(x / ((1 - a) eta_hat), c_lo, c_hi)`` with ``x = Omega_meas[k] -
+a Omega_meas[k-1]``; below ``min_expected_speed`` it is not judged.  With a steady
+command (hover, a fault at any steady flight) the window collapses to that command,
+so detection is as immediate as without it; a step command (a spin-up from rest)
+is judged once the window has moved past it.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from autopilot.config import FdiParams
 
@@ -66,6 +77,7 @@ class RotorSpeedFdi:
         self.eta = [1.0] * n
         self._w = (1.0,) * n
         self._last_meas: list | None = None
+        self._commands: deque = deque(maxlen=self._window())
         # per rotor and direction: the current CUSUM run (statistic and raw samples)
         self._g = [[0.0, 0.0] for _ in range(n)]
         self._run_raw = [([], []) for _ in range(n)]
@@ -77,8 +89,16 @@ class RotorSpeedFdi:
         """The effectiveness estimates ``w_i = clip(eta_i, 0, 1)^2``."""
         return self._w
 
+    def _window(self) -> int:
+        """The commands kept: those of the last ``max_command_delay_s``, and this one."""
+        dt = self._dt or 0.0
+        if dt <= 0.0:
+            return 1
+        return 1 + math.ceil(self.params.max_command_delay_s / dt - 1e-9)
+
     def _set_dt(self, dt: float) -> None:
         self._dt = dt
+        self._commands = deque(self._commands, maxlen=self._window())
         if self.tau > 0.0:
             a = math.exp(-dt / self.tau)
             self._a = a
@@ -96,8 +116,16 @@ class RotorSpeedFdi:
             self._set_dt(dt)
         last = self._last_meas
         self._last_meas = list(measured)
+        commands = self._commands
+        commands.append(commanded)
         if last is None and self._a > 0.0:
             return self._w
+        if len(commands) > 1:
+            per_rotor = tuple(zip(*commands))
+            c_lo = [min(c) for c in per_rotor]
+            c_hi = [max(c) for c in per_rotor]
+        else:
+            c_lo = c_hi = commanded
         p = self.params
         a = self._a
         gain = 1.0 - a
@@ -108,11 +136,17 @@ class RotorSpeedFdi:
         eta = self.eta
         changed = False
         for i in range(self.n):
-            c = commanded[i]
+            est = eta[i]
+            x = measured[i] - a * last[i] if a > 0.0 else measured[i]
+            lo, hi = c_lo[i], c_hi[i]
+            if lo == hi:
+                c = lo
+            else:                     # the command of the window that explains x best
+                c = x / (gain * est) if est > 0.0 else hi
+                c = lo if c < lo else (hi if c > hi else c)
             if c < min_speed:
                 continue              # too slow to judge: hold the estimate
-            raw = (measured[i] - a * last[i]) / (gain * c) if a > 0.0 else measured[i] / c
-            est = eta[i]
+            raw = x / (gain * c)
             z = (raw - est) * c / sigma0          # residual in standard deviations
             g = self._g[i]
             alarm = False
