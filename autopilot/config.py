@@ -367,6 +367,7 @@ class FdiParams:
     degraded_below: float
     failed_below: float
     max_command_delay_s: float = 0.0
+    probe_speed_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -426,10 +427,15 @@ def parse_controller(data: Mapping, file: str | Path) -> ControllerParams:
         degraded_below=fd.number("degraded_below", lo=0.0, hi=1.0),
         failed_below=fd.number("failed_below", lo=0.0, hi=1.0),
         max_command_delay_s=fd.number("max_command_delay_s", lo=0.0, hi=0.5),
+        probe_speed_rad_s=fd.number("probe_speed_rad_s", lo=0.0),
     )
     fd.finish()
     if fdi.failed_below >= fdi.degraded_below:
         raise ConfigError(file, "fdi.failed_below", "must be below fdi.degraded_below")
+    if fdi.probe_speed_rad_s < fdi.min_expected_speed:
+        raise ConfigError(file, "fdi.probe_speed_rad_s",
+                          "must be at least fdi.min_expected_speed_rad_s (else the FDI "
+                          "cannot judge a probed rotor)")
     lm = sec.section("limits")
     limits = LimitParams(
         lost_tilt_deg=lm.number("lost_tilt_deg", lo=0.0, lo_open=True, hi=180.0),

@@ -40,6 +40,11 @@ fdi:                         # SPEC §9: effectiveness from measured vs expected
   # the measured speed is judged against each of the commands of that window, so a
   # step command taking effect late is not read as a failure (SPEC §9).
   max_command_delay_s: 0.02
+  # A rotor judged failed gets no share of the allocation, but is still spun this fast,
+  # so that the FDI sees it come back (a restored rotor, ESCs that stopped for a moment).
+  # Its thrust (b * 50^2 = 0.08 N, 5 % of a hover share) is a small disturbance if it
+  # does; without it a failed rotor, never commanded, could never be seen again.
+  probe_speed_rad_s: 50.0
   # A rotor is reported degraded below this estimate, failed at or below `failed_below`.
   degraded_below: 0.8
   failed_below: 0.05

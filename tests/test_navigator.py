@@ -303,3 +303,39 @@ def test_armed_in_the_air_it_holds_where_it_is():
     assert f.nav.landed_state == IN_AIR
     f.run(3.0)
     assert np.abs(np.array(f.x[:3])).max() < 0.02
+
+
+def test_a_rotor_restored_after_a_total_failure_is_seen_again_and_used():
+    """A rotor judged failed gets no share of the allocation; it is still spun at the FDI's
+    probe speed, so that its coming back shows in its measured speed."""
+    f = Flight(profile="paper", start_on_ground=False)
+    f.arm()
+    f.run(1.0)
+    f.plant.set_effectiveness(3, 0.0)
+    f.run(1.0)
+    w = f.core.fdi.w
+    assert w[2] <= 0.05 and min(w[:2] + w[3:]) > 0.95
+    probe = f.params.controller.fdi.probe_speed_rad_s
+    assert f.core.step(f.x, None, f.nav.step(f.t, f.x)[0], f.period).omega_cmd[2] == \
+        pytest.approx(probe)
+    f.plant.restore(3)
+    f.run(0.5)
+    assert f.core.fdi.w[2] > 0.95
+    assert np.abs(np.array(f.x[:3])).max() < 0.05
+
+
+def test_all_rotors_stopped_for_a_moment_then_back_is_flown_through():
+    """The ESCs stop every motor (as after 0.1 s without commands): the FDI reads eight
+    failed rotors, and when the motors run again the probe lets it see them come back."""
+    f = Flight(profile="paper", start_on_ground=False)
+    f.arm()
+    f.run(1.0)
+    for rotor in range(1, 9):
+        f.plant.set_effectiveness(rotor, 0.0)
+    f.run(0.15)
+    assert max(f.core.fdi.w) <= 0.05
+    for rotor in range(1, 9):
+        f.plant.restore(rotor)
+    f.run(3.0)
+    assert min(f.core.fdi.w) > 0.95
+    assert f.nav.landed_state == IN_AIR and abs(f.x[2]) < 1.0

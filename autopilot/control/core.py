@@ -56,6 +56,8 @@ class FlightCore:
         self.fdi_mode = "estimate"
         self.manual_w = (1.0,) * 8
         self._trim = trim_virtual_control(vehicle)
+        self._failed_below = controller.fdi.failed_below
+        self._probe = min(controller.fdi.probe_speed_rad_s, vehicle.omega_max)
         self._g = vehicle.g
         self._last_cmd: tuple | None = None
         self._x = np.zeros(8)
@@ -105,6 +107,13 @@ class FlightCore:
         v_hat = self.smc.update(x, Y_c, dt)
         nu = v_hat + self._trim
         alloc = self.allocator.allocate(nu, w)
-        self._last_cmd = alloc.omega_cmd
-        return CoreOutput(alloc.omega_cmd, nu, (phi_c, theta_c, ref.psi), w,
+        omega_cmd = alloc.omega_cmd
+        if min(w) <= self._failed_below:
+            # rotors judged failed get no share, but are spun at the probe speed so that
+            # the FDI sees them if they come back
+            probe = self._probe
+            omega_cmd = tuple(max(c, probe) if wi <= self._failed_below else c
+                              for c, wi in zip(omega_cmd, w))
+        self._last_cmd = omega_cmd
+        return CoreOutput(omega_cmd, nu, (phi_c, theta_c, ref.psi), w,
                           alloc.authority, alloc.saturated)
