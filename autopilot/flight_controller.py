@@ -135,9 +135,25 @@ _COMMAND_NAMES = {c: mavlink.enums["MAV_CMD"][c].name.removeprefix("MAV_CMD_")
                   for c in _NAV_COMMANDS}
 #: The periodic streams: HEARTBEAT, the telemetry builders, MISSION_CURRENT and the loop
 #: statistics (STATS, as NAMED_VALUE_FLOAT).
-_STREAMS = ("HEARTBEAT", "STATS", "MISSION_CURRENT", *telemetry.BUILDERS)
+#: statistics (STATS) and the FDI's estimates (FDI_ESTIMATES), both as NAMED_VALUE_FLOAT;
+#: SET_MESSAGE_INTERVAL of NAMED_VALUE_FLOAT sets the rate of the estimates.
+_STREAMS = ("HEARTBEAT", "STATS", "FDI_ESTIMATES", "MISSION_CURRENT", *telemetry.BUILDERS)
 _STREAM_IDS = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in _STREAMS
-               if name != "STATS"} | {mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "STATS"}
+               if name not in ("STATS", "FDI_ESTIMATES")} | {
+    mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: "FDI_ESTIMATES"}
+FDI_MODE_NAMES = ("off", "estimate", "manual")          # FDI_MODE 0, 1, 2
+_FDI_W_NAMES = tuple(f"FDI_W{i}" for i in range(1, 9))
+FDI_REPORT_STEP = 0.05       # an estimate that moved more than this is sent unsolicited
+FAILURE_UNIT_SYSTEM_MOTOR = 101
+FAILURE_SLOW = 5
+FAILURE_TYPES = {0: "restore", 1: "off", 2: "stuck", FAILURE_SLOW: "slow"}
+
+
+def _first_msgid(data: bytes) -> int | None:
+    """The message id of a datagram's first MAVLink 2 frame (None: not MAVLink 2)."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return int.from_bytes(data[7:10], "little")
+    return None
 _PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
 
@@ -323,6 +339,13 @@ class FlightController:
         self.running = True
         self.gcs_commands = 0
         self.counters_offboard_refused = 0
+        self._injections: list[dict] = []        # INJECT_FAILUREs the simulator must confirm
+        self._injected_at: dict = {}             # rotor -> simulation time (us) of its fault
+        self._fdi_sent = [1.0] * 8               # estimates last sent as PARAM_VALUE
+        self._fdi_level = ["healthy"] * 8
+        self._w_now = (1.0,) * 8
+        self._command_link: MavlinkUdp | None = None
+        self._configure_fdi()
 
     # ------------------------------------------------------------ messages
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO,
@@ -380,6 +403,19 @@ class FlightController:
         datagrams = self.sim.receive_datagrams()
         if not datagrams:
             return False
+        if any(_first_msgid(d) == mavlink.MAVLINK_MSG_ID_COMMAND_ACK for d, _ in datagrams):
+            kept = []
+            for data, addr in datagrams:
+                if _first_msgid(data) != mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+                    kept.append((data, addr))
+                    continue
+                for msg in self.sim.parse_datagram(data):
+                    if (msg.get_srcSystem(), msg.get_srcComponent()) == self.sim_src \
+                            and msg.get_type() == "COMMAND_ACK":
+                        self._injection_answered(msg)
+            datagrams = kept
+            if not datagrams:
+                return False
         if self.lockstep:
             chosen = datagrams
         else:
@@ -448,6 +484,7 @@ class FlightController:
         controller = self.parameters.apply_pending()
         self.params = dataclasses.replace(self.params, controller=controller)
         self.core = core
+        self._configure_fdi()
         self.say(f"parameters applied: {', '.join(names)}",
                  status=f"{len(names)} parameter change(s) applied")
         return None
@@ -541,6 +578,7 @@ class FlightController:
             self._prev_meas_usec = s.time_usec
         out = self.core.step(s.state, omega_meas, ref, self.period_s, meas_dt)
         self.send_controls(out.omega_cmd, True)
+        self._watch_fdi(out.w_est, s.time_usec)
         self.armed_cycles += 1
         if self.log is not None:
             omega = s.omega if s.omega is not None else (math.nan,) * 8
@@ -628,6 +666,8 @@ class FlightController:
         events = self.nav.take_events()
         if events:
             self._nav_events(events)
+        if self._injections:
+            self._check_injections()
 
     def _for_us(self, msg) -> bool:
         return (msg.target_system in (0, self.sitl.system_id)
@@ -655,6 +695,7 @@ class FlightController:
             if msg.target_system in (0, self.sitl.system_id) and \
                     msg.target_component in (0, self.sitl.component_id):
                 self.gcs_commands += 1
+                self._command_link = link
                 result, extra = self._command(msg)
                 link.send(mavlink.MAVLink_command_ack_message(
                     msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
@@ -696,6 +737,8 @@ class FlightController:
             return self._arm_disarm(msg.param1, msg.param2), []
         if cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
             return self._preflight_storage(msg.param1), []
+        if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
+            return self._inject_failure(msg), []
         if cmd in _NAV_COMMANDS:
             if self.scenario is not None:
                 self.say("refused: flying a scenario", mavlink.MAV_SEVERITY_WARNING)
@@ -708,6 +751,119 @@ class FlightController:
                      mavlink.MAV_SEVERITY_WARNING)
             return result, []
         return mavlink.MAV_RESULT_UNSUPPORTED, []
+
+    # ----------------------------------------------------------- failure injection
+    def _inject_failure(self, msg) -> int:
+        """MAV_CMD_INJECT_FAILURE (SPEC §11): param1 FAILURE_UNIT_SYSTEM_MOTOR (101), param2
+        OK 0 (restore), OFF 1, STUCK 2 or SLOW 5 (a partial loss: param4 the remaining
+        effectiveness 0..1, NaN: SYS_FAIL_SLOW_W), param3 the rotor 1..8 (0: all).  Gated
+        by SYS_FAILURE_EN.  The failure is physical: it is forwarded to the simulator, the
+        answer is IN_PROGRESS, and the final ACK follows when the simulator has applied it
+        (FAILED if it does not say so within the simulator link's timeout)."""
+        warn = mavlink.MAV_SEVERITY_WARNING
+        if not self.parameters.get("SYS_FAILURE_EN"):
+            self.say("failure injection refused: SYS_FAILURE_EN is 0", warn)
+            return mavlink.MAV_RESULT_DENIED
+        unit, ftype, instance, value = msg.param1, msg.param2, msg.param3, msg.param4
+        if not (math.isfinite(unit) and int(unit) == FAILURE_UNIT_SYSTEM_MOTOR):
+            self.say(f"failure injection: unit {unit:g} not supported (motors: 101)", warn)
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if not (math.isfinite(ftype) and int(ftype) in FAILURE_TYPES):
+            self.say(f"failure injection: type {ftype:g} not supported (OK 0, OFF 1, "
+                     "STUCK 2, SLOW 5)", warn)
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if not (math.isfinite(instance) and instance == int(instance) and 0 <= instance <= 8):
+            self.say(f"failure injection: no rotor {instance:g} (1..8, 0: all)", warn)
+            return mavlink.MAV_RESULT_DENIED
+        if int(ftype) == FAILURE_SLOW:
+            if math.isnan(value):
+                value = self.parameters.get("SYS_FAIL_SLOW_W")
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                self.say(f"failure injection: effectiveness {value:g} not within 0..1", warn)
+                return mavlink.MAV_RESULT_DENIED
+        if not self.link_ok:
+            self.say("failure injection refused: no simulator", warn)
+            return mavlink.MAV_RESULT_FAILED
+        self.sim.send(mavlink.MAVLink_command_long_message(
+            self.sitl.sim_system_id, self.sitl.sim_component_id,
+            mavlink.MAV_CMD_INJECT_FAILURE, 0, unit, ftype, instance,
+            value if int(ftype) == FAILURE_SLOW else 0.0, 0, 0, 0))
+        rotors = list(range(1, 9)) if int(instance) == 0 else [int(instance)]
+        self._injections.append({
+            "link": self._command_link, "to": (msg.get_srcSystem(), msg.get_srcComponent()),
+            "deadline": time.monotonic() + self.sitl.link_timeout_s, "rotors": rotors,
+            "what": f"{FAILURE_TYPES[int(ftype)]}" + (
+                f" {value:g}" if int(ftype) == FAILURE_SLOW else "")})
+        return mavlink.MAV_RESULT_IN_PROGRESS
+
+    def _injection_answered(self, ack) -> None:
+        """The simulator's COMMAND_ACK of the oldest pending injection."""
+        if ack.command != mavlink.MAV_CMD_INJECT_FAILURE or not self._injections:
+            return
+        job = self._injections.pop(0)
+        applied_usec = ack.result_param2 * 1000
+        if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+            for r in job["rotors"]:
+                self._injected_at[r] = applied_usec
+            which = "every rotor" if len(job["rotors"]) == 8 else f"rotor {job['rotors'][0]}"
+            self.say(f"failure injected: {which} {job['what']} at t={applied_usec * 1e-6:.3f} s",
+                     status=f"injected: {which} {job['what']}")
+        self._final_ack(job, ack.result)
+
+    def _final_ack(self, job: dict, result: int) -> None:
+        if job["link"] is not None:
+            job["link"].send(mavlink.MAVLink_command_ack_message(
+                mavlink.MAV_CMD_INJECT_FAILURE, result, 100, 0, *job["to"]))
+
+    def _check_injections(self) -> None:
+        now = time.monotonic()
+        while self._injections and now > self._injections[0]["deadline"]:
+            job = self._injections.pop(0)
+            self.say("failure injection: the simulator did not confirm it",
+                     mavlink.MAV_SEVERITY_WARNING)
+            self._final_ack(job, mavlink.MAV_RESULT_FAILED)
+
+    # ----------------------------------------------------------------- FDI
+    def _configure_fdi(self) -> None:
+        """FDI_MODE and the manual FDI_W1..8 into the core."""
+        table = self.parameters
+        self.core.fdi_mode = FDI_MODE_NAMES[table.get("FDI_MODE")]
+        self.core.manual_w = tuple(table.get(f"FDI_W{i}") for i in range(1, 9))
+
+    def reset_fdi(self) -> None:
+        self.core.fdi.reset()
+        self._fdi_level = ["healthy"] * 8
+        self.say("FDI reset: every rotor healthy")
+
+    def _watch_fdi(self, w, time_usec: int) -> None:
+        """Keep FDI_W1..8 current; an unsolicited PARAM_VALUE when one moved by more than
+        0.05 since it was last sent, and a STATUSTEXT when a rotor's health changes."""
+        self._w_now = w
+        if self.core.fdi_mode == "manual":
+            return
+        table, fdi = self.parameters, self.params.controller.fdi
+        for i, wi in enumerate(w):
+            name = _FDI_W_NAMES[i]
+            table.set_live(name, wi)
+            if abs(wi - self._fdi_sent[i]) > FDI_REPORT_STEP:
+                self._fdi_sent[i] = wi
+                self._send_gcs(self._param_value(name))
+            level = ("failed" if wi <= fdi.failed_below else
+                     "degraded" if wi < fdi.degraded_below else "healthy")
+            if level != self._fdi_level[i]:
+                self._fdi_level[i] = level
+                text = (f"rotor {i + 1} {'healthy again' if level == 'healthy' else level}, "
+                        f"effectiveness {wi:.2f}")
+                since = self._injected_at.pop(i + 1, None)
+                detail = (f" ({(time_usec - since) * 1e-3:.1f} ms after the injected failure "
+                          f"took effect)" if since is not None and level != "healthy" else "")
+                self.say(text + detail, mavlink.MAV_SEVERITY_CRITICAL if level == "failed"
+                         else mavlink.MAV_SEVERITY_WARNING, status=text)
+
+    def _fdi_messages(self) -> list:
+        t = self._boot_ms()
+        return [mavlink.MAVLink_named_value_float_message(t, _FDI_W_NAMES[i].encode(), w)
+                for i, w in enumerate(self._w_now)]
 
     def _nav_command(self, msg) -> tuple[int, str] | None:
         """A navigation command: None when accepted, else (MAV_RESULT, why)."""
@@ -849,7 +1005,7 @@ class FlightController:
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         name = _STREAM_IDS.get(msg_id)
-        if name is None or name == "STATS":
+        if name is None or name in ("STATS", "FDI_ESTIMATES"):
             return None
         return self._stream_message(name, self.snapshot())
 
@@ -973,6 +1129,12 @@ class FlightController:
             return
         defn = table.definition(name)
         before = table.get(name)
+        if defn.apply == "live" and table.get("FDI_MODE") != 2:
+            self.param_sets["refused"] += 1
+            self.say(f"{name}: read-only unless FDI_MODE is 2 (manual)",
+                     mavlink.MAV_SEVERITY_WARNING)
+            self._send_gcs(self._param_value(name))
+            return
         try:
             value = decode_value(msg.param_value, msg.param_type)
         except ValueError:
@@ -989,6 +1151,16 @@ class FlightController:
             link.send(answer)
         if not ok or table.get(name) == before:
             return
+        if name == "FDI_RESET" and table.get(name):
+            table.set(name, 0)
+            self.reset_fdi()
+            self._send_gcs(self._param_value(name))
+        elif name == "FDI_MODE":
+            self._configure_fdi()
+            self.reset_fdi()
+        elif defn.apply == "live":
+            self._configure_fdi()
+            self._w_now = self.core.manual_w
         if defn.apply == "immediate":
             self._parameters_changed()
         elif self.armed:
@@ -1038,6 +1210,9 @@ class FlightController:
         for name in due:
             if name == "STATS":
                 msgs.extend(self._stats_messages())
+                continue
+            if name == "FDI_ESTIMATES":
+                msgs.extend(self._fdi_messages())
                 continue
             if snap is None and name not in ("HEARTBEAT", "MISSION_CURRENT"):
                 snap = self.snapshot()

@@ -30,7 +30,7 @@ import numpy as np
 from autopilot.config import ConfigError, Params, Section, SitlParams, load_sitl, read_yaml
 
 PARAM_TYPES = ("INT32", "REAL32")
-APPLY_MODES = ("immediate", "on_arm", "read_only")
+APPLY_MODES = ("immediate", "on_arm", "read_only", "live")
 SOURCE_ROOTS = ("vehicle", "controller", "plant", "sitl")
 NAME_MAX = 16
 SPEC_FILE = "mavlink_parameters.yaml"
@@ -142,7 +142,9 @@ class ParameterDef:
     default: int | float
     min: int | float
     max: int | float
-    apply: str                   # "immediate", "on_arm" or "read_only"
+    apply: str                   # "immediate", "on_arm", "read_only" or "live" (a value
+    #                              the vehicle updates; settable only where the flight
+    #                              controller allows it)
     description: str
     source: SourcePath | None = None
     values: Mapping | None = None     # INT32: the accepted values and their meanings

@@ -161,8 +161,10 @@ class ParameterTable:
         return self.definition(name).default
 
     def non_default(self) -> dict:
-        """``{name: value}`` of every parameter that differs from its default, in order."""
-        return {d.name: v for d, v in zip(self.definitions, self._values) if v != d.default}
+        """``{name: value}`` of every parameter that differs from its default, in order
+        (``live`` values are the vehicle's, not settings: they are left out)."""
+        return {d.name: v for d, v in zip(self.definitions, self._values)
+                if v != d.default and d.apply != "live"}
 
     # ----------------------------------------------------------------- setting
     def _relation_error(self, defn: ParameterDef, value, values: list) -> str | None:
@@ -208,9 +210,15 @@ class ParameterTable:
         if ok:
             i = self._index[name]
             self._values[i] = value_now
-            if self.definitions[i].apply == "immediate":
+            if self.definitions[i].apply in ("immediate", "live"):
                 self._applied[i] = value_now
         return ok, value_now, reason
+
+    def set_live(self, name: str, value: float) -> None:
+        """The vehicle's own update of a ``live`` parameter (clipped to its range)."""
+        defn = self.definitions[self._index[name]]
+        value = min(max(float(value), defn.min), defn.max)
+        self._values[defn.index] = self._applied[defn.index] = value
 
     def reset(self) -> None:
         """Every parameter back to its default (immediate ones in effect at once, on_arm

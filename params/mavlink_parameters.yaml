@@ -15,6 +15,8 @@
 #   apply        immediate  takes effect when set
 #                on_arm     takes effect at the next arming, never while armed
 #                read_only  cannot be set
+#                live       a value the vehicle keeps up to date (the FDI's estimates);
+#                           settable only when the flight controller allows it
 #   values       (INT32, optional) the accepted values and what they mean
 #   below        (optional) another parameter this one must stay strictly below
 #   unit         (optional)
@@ -435,6 +437,86 @@ parameters:
     below: FDI_DEG_BELOW
     apply: on_arm
     description: A rotor whose effectiveness estimate is at or below this is reported failed
+  - name: FDI_MODE
+    type: INT32
+    default: 1
+    min: 0
+    max: 2
+    values: {0: "off (every rotor taken as healthy)", 1: estimate, 2: "manual (FDI_W1..8)"}
+    apply: immediate
+    description: Where the allocation's effectiveness W comes from; a change resets the FDI
+  - name: FDI_RESET
+    type: INT32
+    default: 0
+    min: 0
+    max: 1
+    apply: immediate
+    description: Write 1 to reset the FDI (every rotor healthy); reads back 0
+  - name: FDI_W1
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 1 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W2
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 2 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W3
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 3 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W4
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 4 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W5
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 5 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W6
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 6 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W7
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 7 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: FDI_W8
+    type: REAL32
+    default: 1.0
+    min: 0.0
+    max: 1.0
+    apply: live
+    description: Effectiveness of rotor 8 the allocation uses (live estimate; settable when FDI_MODE is 2)
+  - name: SYS_FAIL_SLOW_W
+    type: REAL32
+    default: 0.5
+    min: 0.0
+    max: 1.0
+    apply: immediate
+    description: >-
+      Remaining effectiveness of a rotor failed as SLOW by MAV_CMD_INJECT_FAILURE when
+      its param4 is unset (NaN; MAVSDK's failure plugin sends no value)
 
   # ------------------------------------------------------ limits (immediate)
   - name: LOST_TILT_DEG

@@ -110,3 +110,41 @@ def test_mavproxy_arms_changes_mode_and_flies_a_waypoint_file(procs, tmp_path):
             assert f"mission item {seq} reached" in fc.output()
     finally:
         mp.close()
+
+
+def test_a_hover_survives_rotor_3_killed_from_mavproxy(procs, tmp_path):
+    """``long MAV_CMD_INJECT_FAILURE 101 1 3`` typed in MAVProxy, while a pymavlink
+    listener on the vehicle's second link watches the altitude."""
+    from test_flight_modes import Ground
+
+    from autopilot.mavlink_udp import MavlinkUdp
+    sitl = load_sitl()
+    sim_port, mp_local, mp_remote, api_local, api_remote = free_udp_ports(5)
+    start_sim(procs, sim_port, "--profile", "realistic")
+    fc = start_autopilot(procs, sim_port, mp_local, mp_remote, "--profile", "realistic",
+                         "--gcs-ports", f"{mp_local}:{mp_remote},{api_local}:{api_remote}")
+    link = MavlinkUdp(("127.0.0.1", api_remote), ("127.0.0.1", api_local), 255, 191)
+    link.autopilot = fc
+    g = Ground(link)
+    mp = MavProxy(mp_remote, tmp_path)
+    try:
+        assert mp.wait_for("Received", 30.0), mp.output()
+        mp.send("arm throttle")
+        assert mp.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0), mp.output()
+        # PX4's NAV_TAKEOFF altitude is AMSL: 2 m above home
+        mp.send(f"long MAV_CMD_NAV_TAKEOFF 0 0 0 0 0 0 {sitl.home_alt_m + 2.0}")
+        assert fc.wait_for("mode AUTO.LOITER", 15.0), fc.output()
+        g.pump(1.0)
+        z0 = g.latest["LOCAL_POSITION_NED"].z
+        mp.send("long MAV_CMD_INJECT_FAILURE 101 1 3")
+        assert mp.wait_for("INJECT_FAILURE: ACCEPTED", 5.0), mp.output()
+        assert fc.wait_for("rotor 3 failed", 2.0), fc.output()
+        heights = []
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            g.pump(0.05)
+            heights.append(g.latest["LOCAL_POSITION_NED"].z)
+        assert max(abs(z - z0) for z in heights) < 0.2, heights
+    finally:
+        mp.close()
+        link.close()

@@ -24,6 +24,7 @@ try:
     import mavsdk
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.failure import FailureAsync, FailureType, FailureUnit
     from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
@@ -172,9 +173,10 @@ def flight():
             f.action = ActionAsync(f.system)
             f.mission = MissionAsync(f.system)
             f.mission_raw = MissionRawAsync(f.system)
+            f.failure = FailureAsync(f.system)
         yield f
     finally:
-        for name in ("telemetry", "param", "action", "mission", "mission_raw"):
+        for name in ("telemetry", "param", "action", "mission", "mission_raw", "failure"):
             if hasattr(f, name):
                 getattr(f, name).destroy()
         if f.mavsdk is not None:
@@ -339,6 +341,31 @@ def test_arm_take_off_to_3_m_and_hold(flight):
             FlightMode.TAKEOFF, FlightMode.HOLD)
 
     flight.run(check(), 90.0)
+
+
+def test_failure_plugin_kills_rotor_3_and_the_hover_holds(flight):
+    """MAVSDK's failure plugin: MAV_CMD_INJECT_FAILURE motor 3 OFF, then OK."""
+    flight.require("airborne", "test_arm_take_off_to_3_m_and_hold")
+    tel, failure = flight.telemetry, flight.failure
+
+    async def check():
+        before = (await bounded(tel.position(), 5.0, "position")).relative_altitude_m
+        await bounded(failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 3), 10.0,
+                      "inject motor 3 off")
+        assert flight.fc.wait_for("rotor 3 failed", 2.0), flight.context()
+        heights = []
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            heights.append((await bounded(tel.position(), 5.0, "position")).relative_altitude_m)
+            await asyncio.sleep(0.05)
+        print(f"rotor 3 off: altitude {min(heights):.3f}..{max(heights):.3f} m "
+              f"(before {before:.3f} m)")
+        assert max(abs(h - before) for h in heights) < 0.2, heights
+        await bounded(failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OK, 3), 10.0,
+                      "restore motor 3")
+        assert flight.fc.wait_for("rotor 3 healthy again", 2.0), flight.context()
+
+    flight.run(check(), 60.0)
 
 
 def test_mission_flies_through_every_waypoint(flight):
