@@ -24,6 +24,7 @@ from autopilot.cli.common import (
     is_loopback,
     port_arg,
     positive_arg,
+    rotor_effectiveness_arg,
     seed_arg,
     speedup_arg,
     write_json,
@@ -66,6 +67,10 @@ def _run_parser(sub) -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=positive_arg, metavar="S",
                     help="stop when simulation time reaches S seconds (default: run until "
                          "stopped)")
+    ap.add_argument("--rotor-effectiveness", type=rotor_effectiveness_arg, action="append",
+                    default=[], metavar="ROTOR=W",
+                    help="rotor ROTOR (1..8) keeps effectiveness W (0..1) from the start, "
+                         "as ArduPilot's SIM_ENGINE_MUL (repeatable)")
     ap.add_argument("--start", choices=("ground", "hover"),
                     help="start resting on the ground with the rotors stopped, or hovering "
                          "(default: ground without a scenario on a profile with ground, "
@@ -104,7 +109,8 @@ def run_simulator(args, parser) -> int:
     try:
         sim = Simulator(params, sitl, scenario=scenario, seed=args.seed, bind=bind, port=port,
                         lockstep=args.lockstep, speedup=speedup, duration_s=args.duration,
-                        stats_json=args.stats_json, start=args.start)
+                        stats_json=args.stats_json, start=args.start,
+                        rotor_effectiveness=dict(args.rotor_effectiveness))
     except ValueError as exc:
         print(f"error: --start: {exc}", file=sys.stderr, flush=True)
         return 2

@@ -36,9 +36,12 @@ Plant and start
     ``sitl.lockstep_resend_s`` so that the controller sees the link (both modes).
 
 Faults
-    The scenario's faults are applied to the plant at the start of the first
-    control period (lockstep) or physics step (real time) at or after their
-    time, one line printed per fault.
+    ``--rotor-effectiveness ROTOR=W`` degrades a rotor from the start (ArduPilot's
+    SIM_ENGINE_MUL).  ``MAV_CMD_INJECT_FAILURE`` from the controller (a COMMAND_LONG to
+    the simulator's component) is applied at once and acknowledged with the simulation
+    time it took effect (ms, ``result_param2``).  The scenario's faults are applied to
+    the plant at the start of the first control period (lockstep) or physics step
+    (real time) at or after their time, one line printed per fault.
 
 State datagrams
     ``time_usec`` is the simulation time in integer microseconds.  The measured
@@ -197,8 +200,8 @@ class Simulator:
                  seed: int | None = None, bind: str | None = None, port: int | None = None,
                  lockstep: bool = False, speedup: float | None = 1.0,
                  duration_s: float | None = None, stats_json: str | Path | None = None,
-                 start: str | None = None, clock_ns=time.monotonic_ns, sleep=time.sleep,
-                 out=None):
+                 start: str | None = None, rotor_effectiveness: dict | None = None,
+                 clock_ns=time.monotonic_ns, sleep=time.sleep, out=None):
         self.params = params
         self.sitl = sitl
         self.scenario = scenario
@@ -227,6 +230,8 @@ class Simulator:
         self.omega_max = float(params.vehicle.omega_max)
         self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
         self.pending_faults = list(scenario.faults) if scenario is not None else []
+        for rotor, w in sorted((rotor_effectiveness or {}).items()):
+            self.plant.set_effectiveness(rotor, w)      # the simulator's own degraded rotor
 
         # timing, all from the parameters
         self.rate_hz = float(params.plant.rate_hz)

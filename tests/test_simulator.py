@@ -560,3 +560,22 @@ def test_listening_beyond_loopback_warns():
         sim.kill()
         sim.proc.stdout.close()
         sim.proc.stderr.close()
+
+
+def test_a_rotor_degraded_from_the_start_reads_its_effectiveness(start_sim, peer_for):
+    """``--rotor-effectiveness 3=0.25`` (ArduPilot's SIM_ENGINE_MUL): rotor 3 turns at
+    sqrt(0.25) of its command."""
+    sim = start_sim("--lockstep", "--speedup", "max", "--rotor-effectiveness", "3=0.25")
+    peer = peer_for(sim)
+    state = connect(peer)
+    for _ in range(3):
+        peer.send(state.time_usec)
+        state = peer.state()
+    assert state.omega[2] == pytest.approx(0.5 * state.omega[0], rel=0.01)
+
+
+def test_bad_rotor_effectiveness_is_a_usage_error():
+    proc = subprocess.run([sys.executable, "-m", "sim_bridge.cli", "run",
+                           "--rotor-effectiveness", "9=0.5"], capture_output=True, text=True,
+                          timeout=30)
+    assert proc.returncode == 2 and "ROTOR=W" in proc.stderr

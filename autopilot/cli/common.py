@@ -95,6 +95,19 @@ def positive_arg(text: str) -> float:
     return value
 
 
+def rotor_effectiveness_arg(text: str) -> tuple[int, float]:
+    """``ROTOR=W``: rotor 1..8 with effectiveness W in 0..1 (as ArduPilot's SIM_ENGINE_MUL)."""
+    rotor, sep, value = text.partition("=")
+    try:
+        r, w = int(rotor), float(value)
+    except ValueError:
+        r, w = 0, math.nan
+    if not sep or not 1 <= r <= 8 or not (math.isfinite(w) and 0.0 <= w <= 1.0):
+        raise argparse.ArgumentTypeError(
+            f"expected ROTOR=W with ROTOR 1..8 and W in 0..1, got {text!r}")
+    return r, w
+
+
 def speedup_arg(text: str) -> float | None:
     """A lockstep pace: a factor of real time, or ``max`` (None: no pacing)."""
     if text == "max":
