@@ -86,11 +86,10 @@ import gc
 import json
 import math
 import os
-import queue
 import signal
 import sys
-import threading
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -103,7 +102,7 @@ from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
 from autopilot.control.effectiveness import hover_speed
-from autopilot.flight_log import COLUMNS
+from autopilot.logs import CsvLog, TlogWriter
 from autopilot.mavlink_codec import SIM_LINK_CODECS
 from autopilot.mavlink_udp import MavlinkUdp
 from autopilot.mission import MissionServer
@@ -190,56 +189,6 @@ class SimLinkCounters:
         return dict(self.__dict__)
 
 
-class CsvLog:
-    """Streams one row per control step to disk without ever blocking the loop.
-
-    Rows are formatted in the loop (cheap) and handed over about once a second, as
-    one chunk, to a writer thread that does nothing but write and flush (the system
-    call releases the GIL).  If the disk falls behind by more than ``max_chunks``
-    seconds, chunks are dropped and counted rather than stalling the loop.
-    """
-
-    def __init__(self, path: str | Path, chunk_rows: int = 400, max_chunks: int = 64):
-        self.path = Path(path)
-        self.fh = open(self.path, "w", encoding="utf-8")
-        self.fh.write(",".join(COLUMNS) + "\n")
-        self.fh.flush()
-        self.chunk_rows = chunk_rows
-        self._rows: list[str] = []
-        self._queue: queue.Queue = queue.Queue(maxsize=max_chunks)
-        self.dropped_rows = 0
-        self._thread = threading.Thread(target=self._write_chunks, name="csv-log", daemon=True)
-        self._thread.start()
-
-    def _write_chunks(self) -> None:
-        while True:
-            chunk = self._queue.get()
-            if chunk is None:
-                break
-            self.fh.write(chunk)
-            self.fh.flush()
-
-    def write(self, row) -> None:
-        self._rows.append(",".join(f"{v:.10g}" for v in row))
-        if len(self._rows) >= self.chunk_rows:
-            self._hand_over()
-
-    def _hand_over(self) -> None:
-        if not self._rows:
-            return
-        try:
-            self._queue.put_nowait("\n".join(self._rows) + "\n")
-        except queue.Full:
-            self.dropped_rows += len(self._rows)
-        self._rows = []
-
-    def close(self) -> None:
-        self._hand_over()
-        self._queue.put(None)
-        self._thread.join()
-        self.fh.close()
-
-
 @dataclass
 class Telemetry:
     """Due times of the periodic GCS streams (wall clock, seconds)."""
@@ -264,7 +213,7 @@ class FlightController:
                  gcs_ports: list[tuple[int, str, int]] | None = None, bind: str = "127.0.0.1",
                  log_path: str | None = None, stats_path: str | None = None,
                  duration_s: float | None = None, sim_local_port: int = 0,
-                 param_file: str | Path | None = None,
+                 param_file: str | Path | None = None, tlog_dir: str | Path | None = None,
                  parameters: ParameterTable | None = None, out=print):
         self.sitl = sitl
         self.scenario = scenario
@@ -322,6 +271,9 @@ class FlightController:
         self._battery_usec: int | None = None
         self._omega_cmd = (0.0,) * 8
         self.log = CsvLog(log_path) if log_path else None
+        self.tlog_dir = Path(tlog_dir) if tlog_dir else None
+        self.tlog: TlogWriter | None = None
+        self.tlogs: list[Path] = []
         self.stats_path = stats_path
         self.sample: hil.StateSample | None = None
         self._prev_meas_usec: int | None = None
@@ -339,6 +291,8 @@ class FlightController:
         self.running = True
         self.gcs_commands = 0
         self.counters_offboard_refused = 0
+        self.handler_errors = 0
+        self._handler_failures: set = set()
         self._injections: list[dict] = []        # INJECT_FAILUREs the simulator must confirm
         self._injected_at: dict = {}             # rotor -> simulation time (us) of its fault
         self._fdi_sent = [1.0] * 8               # estimates last sent as PARAM_VALUE
@@ -499,6 +453,7 @@ class FlightController:
         self.core.engage(s.state, previous_command=s.omega)
         # the state at arming is the first measurement, one period after the last command
         self._prev_meas_usec = s.time_usec - int(round(self.period_s * 1e6))
+        self._open_tlog()
         self.armed = True
         self.armed_cycles = 0
         self._arm_usec = s.time_usec
@@ -514,12 +469,43 @@ class FlightController:
         self.say(f"armed, {'on the ground' if on_ground else 'holding'} in {self.nav.mode.name}")
         return True
 
+    def _open_tlog(self) -> None:
+        """A telemetry log for this flight: every frame of every GCS link, both ways."""
+        if self.tlog_dir is None:
+            return
+        self._close_tlog()
+        try:
+            self.tlog_dir.mkdir(parents=True, exist_ok=True)
+            stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+            path = self.tlog_dir / f"{stamp}.tlog"
+            n = 1
+            while path.exists():
+                n += 1
+                path = self.tlog_dir / f"{stamp}_{n}.tlog"
+            self.tlog = TlogWriter(path)
+        except OSError as exc:
+            self.say(f"no telemetry log: {exc.strerror or exc}", mavlink.MAV_SEVERITY_WARNING,
+                     status="no telemetry log")
+            return
+        self.tlogs.append(path)
+        for link in self.gcs:
+            link.tap = self.tlog.record
+        self.out(f"octo-autopilot: telemetry log {path}", flush=True)
+
+    def _close_tlog(self) -> None:
+        if self.tlog is not None:
+            for link in self.gcs:
+                link.tap = None
+            self.tlog.close()
+            self.tlog = None
+
     def disarm(self, why: str) -> None:
         self.armed = False
         self._flying = False
         self.nav.disarm()
         self.send_controls((0.0,) * 8, False)
         self.say(f"disarmed{': ' + why if why else ''}")
+        self._close_tlog()
 
     # ----------------------------------------------------------------- control
     def vehicle_time(self) -> float:
@@ -658,7 +644,10 @@ class FlightController:
         for link in self.gcs:
             for msgs, _ in link.receive():
                 for msg in msgs:
-                    self._gcs_message(link, msg)
+                    try:
+                        self._gcs_message(link, msg)
+                    except Exception:         # a fault of ours must not stop the loop
+                        self._handler_failed(msg)
         if self._param_streams:
             self._stream_parameters()
         if self.missions.busy and self._mission_link is not None:
@@ -668,6 +657,16 @@ class FlightController:
             self._nav_events(events)
         if self._injections:
             self._check_injections()
+
+    def _handler_failed(self, msg) -> None:
+        """An exception while serving a GCS message: counted, reported (the traceback on
+        stderr once per message type), and the loop goes on."""
+        self.handler_errors += 1
+        kind = msg.get_type()
+        if kind not in self._handler_failures:
+            self._handler_failures.add(kind)
+            traceback.print_exc(file=sys.stderr)
+        self._warn_limited(f"error:{kind}", f"internal error serving {kind}")
 
     def _for_us(self, msg) -> bool:
         return (msg.target_system in (0, self.sitl.system_id)
@@ -1376,6 +1375,7 @@ class FlightController:
                 self.send_controls((0.0,) * 8, False)
             if self.log is not None:
                 self.log.close()
+            self._close_tlog()
             self.write_stats()
         return 0
 
@@ -1392,6 +1392,7 @@ class FlightController:
             "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict()},
             "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
             "gcs_commands": self.gcs_commands,
+            "handler_errors": self.handler_errors,
             "param_sets": dict(self.param_sets),
             "log_rows_dropped": self.log.dropped_rows if self.log is not None else 0,
             "finished": self.finished,

@@ -56,6 +56,8 @@ class MavlinkUdp:
         self._in = mavlink.MAVLink(None)
         self._in.robust_parsing = True
         self.counters = LinkCounters()
+        #: called with the bytes of every datagram sent and received (a telemetry log)
+        self.tap = None
 
     # ---------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list:
@@ -128,6 +130,9 @@ class MavlinkUdp:
                 raise
             self.counters.datagrams += 1
             out.append((data, addr))
+        if self.tap is not None:
+            for data, _ in out:
+                self.tap(data)
         return out
 
     def receive(self, max_datagrams: int = 256) -> list[tuple[list, tuple]]:
@@ -182,6 +187,8 @@ class MavlinkUdp:
             self.sock.sendto(data, target)
         except OSError:
             self.counters.send_errors += 1
+        if self.tap is not None:
+            self.tap(data)
 
     def close(self) -> None:
         self.sock.close()

@@ -197,6 +197,8 @@ class Sitl:
             argv += ["--stats-json", stats]
         if self.args.param_file and not twin:
             argv += ["--param-file", self.args.param_file]
+        if self.args.tlog_dir and not twin:
+            argv += ["--tlog-dir", self.args.tlog_dir]
         return argv
 
     # ----------------------------------------------------------------- run
@@ -309,6 +311,9 @@ def main(argv=None) -> int:
     ap.add_argument("--log", metavar="FILE.csv", help="write the flight's CSV log")
     ap.add_argument("--plot", metavar="DIR", help="write paper-style figures")
     ap.add_argument("--stats-json", metavar="FILE", help="the controller's timing statistics")
+    ap.add_argument("--tlog-dir", metavar="DIR", default="logs",
+                    help="the flight controller writes a telemetry log (.tlog) per flight "
+                         "here (default: logs; '' for none)")
     ap.add_argument("--param-file", metavar="FILE",
                     help="keep the controller's MAVLink parameters in FILE across runs")
     args = ap.parse_args(argv)

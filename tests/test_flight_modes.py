@@ -305,3 +305,35 @@ def test_preflight_storage_reads_writes_and_resets_the_parameter_file(procs, tmp
     assert "MPC_XY_CRUISE" not in path.read_text()
     assert g.command(M.MAV_CMD_PREFLIGHT_STORAGE, 1) == M.MAV_RESULT_ACCEPTED     # write
     g.link.close()
+
+
+def test_each_flight_has_a_telemetry_log_that_mavlogdump_reads(procs, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    from conftest import _vehicle
+    g = Ground(_vehicle(procs, "--profile", "realistic",
+                        autopilot_args=("--tlog-dir", str(tmp_path / "logs"))))
+    g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
+    assert not (tmp_path / "logs").exists()               # no flight, no log
+    g.take_off(1.5)
+    assert g.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: not g.armed(), 20.0, "landed and disarmed")
+    logs = sorted((tmp_path / "logs").glob("*.tlog"))
+    assert len(logs) == 1
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(logs[0]))
+    kinds, commands = set(), []
+    while (m := log.recv_match()) is not None:
+        kinds.add(m.get_type())
+        if m.get_type() == "COMMAND_LONG":
+            commands.append(m.command)                     # what the ground sent ...
+    assert {"HEARTBEAT", "ATTITUDE", "GLOBAL_POSITION_INT", "COMMAND_ACK",
+            "STATUSTEXT"} <= kinds                          # ... and what the vehicle did
+    assert M.MAV_CMD_NAV_TAKEOFF in commands and M.MAV_CMD_NAV_LAND in commands
+    dump = shutil.which("mavlogdump.py")
+    if dump:
+        out = subprocess.run([sys.executable, dump, "--types", "HEARTBEAT", str(logs[0])],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0 and "HEARTBEAT" in out.stdout

@@ -50,6 +50,9 @@ def add_common_arguments(ap: argparse.ArgumentParser) -> None:
                     help="stop after S seconds of vehicle time (default: the scenario's)")
     ap.add_argument("--log", metavar="FILE.csv", help="stream one CSV row per control step")
     ap.add_argument("--stats-json", metavar="FILE", help="write timing statistics at exit")
+    ap.add_argument("--tlog-dir", metavar="DIR",
+                    help="write a telemetry log (.tlog, both directions of the GCS links) "
+                         "per flight, from arming to disarming, into DIR")
 
 
 @guarded
@@ -85,7 +88,7 @@ def main(argv=None) -> int:
                           sim_endpoint=args.sim, gcs_ports=args.gcs_ports, bind=args.bind,
                           log_path=args.log, stats_path=args.stats_json,
                           duration_s=args.duration, sim_local_port=args.sim_local_port,
-                          param_file=args.param_file)
+                          param_file=args.param_file, tlog_dir=args.tlog_dir)
     return fc.run()
 
 
