@@ -293,11 +293,12 @@ class FlightController:
         self.counters_offboard_refused = 0
         self.handler_errors = 0
         self._handler_failures: set = set()
-        self._injections: list[dict] = []        # INJECT_FAILUREs the simulator must confirm
+        self._sim_jobs: list[dict] = []   # commands forwarded to the simulator, unconfirmed
         self._injected_at: dict = {}             # rotor -> simulation time (us) of its fault
         self._fdi_sent = [1.0] * 8               # estimates last sent as PARAM_VALUE
         self._fdi_level = ["healthy"] * 8
         self._w_now = (1.0,) * 8
+        self._allocation = (0.0, 0.0)            # authority code, saturated
         self._command_link: MavlinkUdp | None = None
         self._configure_fdi()
 
@@ -366,7 +367,7 @@ class FlightController:
                 for msg in self.sim.parse_datagram(data):
                     if (msg.get_srcSystem(), msg.get_srcComponent()) == self.sim_src \
                             and msg.get_type() == "COMMAND_ACK":
-                        self._injection_answered(msg)
+                        self._sim_answered(msg)
             datagrams = kept
             if not datagrams:
                 return False
@@ -565,6 +566,7 @@ class FlightController:
         out = self.core.step(s.state, omega_meas, ref, self.period_s, meas_dt)
         self.send_controls(out.omega_cmd, True)
         self._watch_fdi(out.w_est, s.time_usec)
+        self._allocation = (float(AUTHORITY_CODES[out.authority]), float(out.saturated))
         self.armed_cycles += 1
         if self.log is not None:
             omega = s.omega if s.omega is not None else (math.nan,) * 8
@@ -655,8 +657,8 @@ class FlightController:
         events = self.nav.take_events()
         if events:
             self._nav_events(events)
-        if self._injections:
-            self._check_injections()
+        if self._sim_jobs:
+            self._check_sim_jobs()
 
     def _handler_failed(self, msg) -> None:
         """An exception while serving a GCS message: counted, reported (the traceback on
@@ -738,6 +740,8 @@ class FlightController:
             return self._preflight_storage(msg.param1), []
         if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
             return self._inject_failure(msg), []
+        if cmd == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return self._reboot(msg), []
         if cmd in _NAV_COMMANDS:
             if self.scenario is not None:
                 self.say("refused: flying a scenario", mavlink.MAV_SEVERITY_WARNING)
@@ -788,18 +792,24 @@ class FlightController:
             mavlink.MAV_CMD_INJECT_FAILURE, 0, unit, ftype, instance,
             value if int(ftype) == FAILURE_SLOW else 0.0, 0, 0, 0))
         rotors = list(range(1, 9)) if int(instance) == 0 else [int(instance)]
-        self._injections.append({
-            "link": self._command_link, "to": (msg.get_srcSystem(), msg.get_srcComponent()),
+        self._sim_jobs.append({
+            "command": mavlink.MAV_CMD_INJECT_FAILURE, "link": self._command_link,
+            "to": (msg.get_srcSystem(), msg.get_srcComponent()),
             "deadline": time.monotonic() + self.sitl.link_timeout_s, "rotors": rotors,
             "what": f"{FAILURE_TYPES[int(ftype)]}" + (
                 f" {value:g}" if int(ftype) == FAILURE_SLOW else "")})
         return mavlink.MAV_RESULT_IN_PROGRESS
 
-    def _injection_answered(self, ack) -> None:
-        """The simulator's COMMAND_ACK of the oldest pending injection."""
-        if ack.command != mavlink.MAV_CMD_INJECT_FAILURE or not self._injections:
+    def _sim_answered(self, ack) -> None:
+        """The simulator's COMMAND_ACK of the oldest command forwarded to it."""
+        if not self._sim_jobs or ack.command != self._sim_jobs[0]["command"]:
             return
-        job = self._injections.pop(0)
+        job = self._sim_jobs.pop(0)
+        if job["command"] == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                self.reset_vehicle()
+            self._final_ack(job, ack.result)
+            return
         applied_usec = ack.result_param2 * 1000
         if ack.result == mavlink.MAV_RESULT_ACCEPTED:
             for r in job["rotors"]:
@@ -812,14 +822,51 @@ class FlightController:
     def _final_ack(self, job: dict, result: int) -> None:
         if job["link"] is not None:
             job["link"].send(mavlink.MAVLink_command_ack_message(
-                mavlink.MAV_CMD_INJECT_FAILURE, result, 100, 0, *job["to"]))
+                job["command"], result, 100, 0, *job["to"]))
 
-    def _check_injections(self) -> None:
-        now = time.monotonic()
-        while self._injections and now > self._injections[0]["deadline"]:
-            job = self._injections.pop(0)
-            self.say("failure injection: the simulator did not confirm it",
+    def _reboot(self, msg) -> int:
+        """PREFLIGHT_REBOOT_SHUTDOWN param1 1 ("reboot the autopilot"), disarmed: in the
+        simulator this starts the vehicle afresh, both processes.  The simulator goes back
+        to its start (same seed, same gusts: a second flight of the same conditions, as
+        a fault-free twin needs) and the controller forgets the flight (home, mode, FDI,
+        battery); parameters and the mission stay.  IN_PROGRESS, then the final ACK."""
+        if msg.param1 != 1:
+            return mavlink.MAV_RESULT_UNSUPPORTED       # shutdown, bootloader: not here
+        if self.armed or self.scenario is not None:
+            self.say("reboot refused: " + ("armed" if self.armed else "flying a scenario"),
                      mavlink.MAV_SEVERITY_WARNING)
+            return mavlink.MAV_RESULT_DENIED
+        if not self.link_ok:
+            return mavlink.MAV_RESULT_FAILED
+        self.sim.send(mavlink.MAVLink_command_long_message(
+            self.sitl.sim_system_id, self.sitl.sim_component_id,
+            mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0))
+        self._sim_jobs.append({
+            "command": mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, "link": self._command_link,
+            "to": (msg.get_srcSystem(), msg.get_srcComponent()),
+            "deadline": time.monotonic() + self.sitl.link_timeout_s})
+        return mavlink.MAV_RESULT_IN_PROGRESS
+
+    def reset_vehicle(self) -> None:
+        self.sample = None
+        self._prev_meas_usec = self._battery_usec = self._answered_usec = None
+        self._last_controls = None
+        mission = self.nav.mission
+        self.nav = Navigator(nav_params_from(self.parameters), self.home)
+        self.nav.set_mission(mission, 0.0, None)
+        self.missions.current = 0
+        self.reset_fdi()
+        self._injected_at.clear()
+        self.battery_state = self.battery.reset()
+        self.battery_monitor.reset()
+        self.aborted = None
+        self.say("rebooted: the simulation is back at its start")
+
+    def _check_sim_jobs(self) -> None:
+        now = time.monotonic()
+        while self._sim_jobs and now > self._sim_jobs[0]["deadline"]:
+            job = self._sim_jobs.pop(0)
+            self.say("the simulator did not confirm the command", mavlink.MAV_SEVERITY_WARNING)
             self._final_ack(job, mavlink.MAV_RESULT_FAILED)
 
     # ----------------------------------------------------------------- FDI
@@ -832,6 +879,11 @@ class FlightController:
     def reset_fdi(self) -> None:
         self.core.fdi.reset()
         self._fdi_level = ["healthy"] * 8
+        self._w_now = self.core.effectiveness(None, self.period_s)
+        if self.core.fdi_mode != "manual":
+            for name, w in zip(_FDI_W_NAMES, self._w_now):
+                self.parameters.set_live(name, w)
+            self._fdi_sent = list(self._w_now)
         self.say("FDI reset: every rotor healthy")
 
     def _watch_fdi(self, w, time_usec: int) -> None:
@@ -861,8 +913,12 @@ class FlightController:
 
     def _fdi_messages(self) -> list:
         t = self._boot_ms()
-        return [mavlink.MAVLink_named_value_float_message(t, _FDI_W_NAMES[i].encode(), w)
+        msgs = [mavlink.MAVLink_named_value_float_message(t, _FDI_W_NAMES[i].encode(), w)
                 for i, w in enumerate(self._w_now)]
+        authority, saturated = self._allocation
+        msgs.append(mavlink.MAVLink_named_value_float_message(t, b"CA_AUTH", authority))
+        msgs.append(mavlink.MAVLink_named_value_float_message(t, b"CA_SAT", saturated))
+        return msgs
 
     def _nav_command(self, msg) -> tuple[int, str] | None:
         """A navigation command: None when accepted, else (MAV_RESULT, why)."""

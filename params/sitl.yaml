@@ -45,8 +45,10 @@ telemetry_hz:                  # streams on every GCS link
     ESC_TELEMETRY_1_TO_4: 1.0
     ESC_TELEMETRY_5_TO_8: 1.0
     MISSION_CURRENT: 1.0
-    # not a message: the FDI's estimates as NAMED_VALUE_FLOAT FDI_W1..FDI_W8, for plotting
-    # (SET_MESSAGE_INTERVAL of NAMED_VALUE_FLOAT, id 251, sets this rate)
+    # not a message: the FDI's estimates as NAMED_VALUE_FLOAT FDI_W1..FDI_W8, and the
+    # allocation's authority level CA_AUTH (0 full, 1 no yaw, 2 thrust only, 3 none) and
+    # CA_SAT (1: saturated), for plotting (SET_MESSAGE_INTERVAL of NAMED_VALUE_FLOAT,
+    # id 251, sets this rate)
     FDI_ESTIMATES: 20.0
 realtime:
   spin_s: 0.0005               # sleep until this long before a deadline, then spin

@@ -224,14 +224,11 @@ class Simulator:
         if start == "ground" and not params.plant.ground:
             raise ValueError(f"profile {params.profile.name} has no ground to start on")
         self.start_condition = start
-        self.plant = OctorotorPlant(params.plant_vehicle, params.plant, seed,
-                                    initial_position=position,
-                                    initial_rotor_speed=0.0 if start == "ground" else None)
+        self._initial_position = position
+        self._rotor_effectiveness = dict(rotor_effectiveness or {})
         self.omega_max = float(params.vehicle.omega_max)
         self.home = hil.Home(sitl.home_lat_deg, sitl.home_lon_deg, sitl.home_alt_m)
-        self.pending_faults = list(scenario.faults) if scenario is not None else []
-        for rotor, w in sorted((rotor_effectiveness or {}).items()):
-            self.plant.set_effectiveness(rotor, w)      # the simulator's own degraded rotor
+        self.new_plant()
 
         # timing, all from the parameters
         self.rate_hz = float(params.plant.rate_hz)
@@ -274,6 +271,33 @@ class Simulator:
         self._wall0_ns = self.clock()
         self._wake_r: socket.socket | None = None
         self._wake_w: socket.socket | None = None
+
+    def new_plant(self) -> None:
+        """The plant at its start (the same seed: the same gusts and sensor noise again)."""
+        self.plant = OctorotorPlant(
+            self.params.plant_vehicle, self.params.plant, self.seed,
+            initial_position=self._initial_position,
+            initial_rotor_speed=0.0 if self.start_condition == "ground" else None)
+        for rotor, w in sorted(self._rotor_effectiveness.items()):
+            self.plant.set_effectiveness(rotor, w)      # the simulator's own degraded rotor
+        self.pending_faults = list(self.scenario.faults) if self.scenario is not None else []
+
+    def reset(self, now_ns: int) -> None:
+        """Back to the start, simulation time frozen at 0 until the next arming (the
+        controller's MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN): a second flight from the same
+        initial state with the same disturbances."""
+        self.new_plant()
+        self.started = False
+        self.start_ns = self.base_ns = None
+        self.steps = self.steps_since_base = 0
+        self.time_usec = 0
+        self.state_bytes = None
+        self.command = None
+        self.last_command_ns = None
+        self.timed_out = False
+        self.next_state_index = 1
+        self.say("reset: back at the start, waiting for the vehicle to arm")
+        self.send_state(now_ns)
 
     # ------------------------------------------------------------- helpers
     def say(self, line: str) -> None:
@@ -421,13 +445,20 @@ class Simulator:
         """A COMMAND_LONG from the controller: MAV_CMD_INJECT_FAILURE is applied to the
         plant at once (the fault is physical; the controller learns of it only through
         the rotor speeds); the COMMAND_ACK carries the simulation time it took effect
-        (ms, ``result_param2``).  Other commands: UNSUPPORTED."""
+        (ms, ``result_param2``).  MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 1) resets the
+        simulation while disarmed.  Other commands: UNSUPPORTED."""
         if msg.target_system != self.sitl.sim_system_id or \
                 msg.target_component != self.sitl.sim_component_id:
             self.counters.foreign += 1
             return
         result = mavlink.MAV_RESULT_UNSUPPORTED
-        if msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
+        if msg.command == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.param1 == 1:
+            if self.started and self.command is not None and self.command.armed:
+                result = mavlink.MAV_RESULT_DENIED        # never under a flying vehicle
+            else:
+                self.reset(now_ns)
+                result = mavlink.MAV_RESULT_ACCEPTED
+        elif msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
             try:
                 faults = failure_events(msg.param1, msg.param2, msg.param3, msg.param4,
                                         self.time_usec / US_PER_S)

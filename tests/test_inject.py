@@ -129,3 +129,25 @@ def test_manual_effectiveness_for_bench_tests(grounded_vehicle):
     assert read_param(g, "FDI_W2") == 0.25
     g.pump(0.3)
     assert estimate(g, 2) == 0.25
+
+
+def test_reboot_brings_the_simulation_back_to_its_start(hovering):
+    """PREFLIGHT_REBOOT_SHUTDOWN while disarmed: both processes start afresh (for a second
+    flight of the same conditions); refused while armed."""
+    g = hovering
+    assert inject(g, OFF, 2)[-1] == M.MAV_RESULT_ACCEPTED
+    assert g.command(M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1) == M.MAV_RESULT_DENIED   # armed
+    assert g.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    g.wait(lambda g: not g.armed(), 25.0, "landed and disarmed")
+    start = len(g.seen)
+    g.link.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+                                               0, 1, 0, 0, 0, 0, 0, 0))
+    g.wait(lambda g: any(m.get_type() == "COMMAND_ACK" and m.result == M.MAV_RESULT_ACCEPTED
+                         and m.command == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+                         for m in g.seen[start:]), 3.0, "the reboot confirmed")
+    g.pump(1.0)
+    assert estimate(g, 2) == 1.0                   # the FDI forgot, and the rotor is whole
+    g.take_off(1.5)
+    g.pump(1.0)
+    assert estimate(g, 2) > 0.95
+    assert abs(g.height() - 1.5) < 0.2
