@@ -294,7 +294,8 @@ class FlightController:
         self.handler_errors = 0
         self._handler_failures: set = set()
         self._sim_jobs: list[dict] = []   # commands forwarded to the simulator, unconfirmed
-        self._injected_at: dict = {}             # rotor -> simulation time (us) of its fault
+        self._injected_at: dict = {}   # rotor -> (simulation time (us) of its fault, the
+        #                                health level the FDI should find)
         self._fdi_sent = [1.0] * 8               # estimates last sent as PARAM_VALUE
         self._fdi_level = ["healthy"] * 8
         self._w_now = (1.0,) * 8
@@ -797,7 +798,9 @@ class FlightController:
             "to": (msg.get_srcSystem(), msg.get_srcComponent()),
             "deadline": time.monotonic() + self.sitl.link_timeout_s, "rotors": rotors,
             "what": f"{FAILURE_TYPES[int(ftype)]}" + (
-                f" {value:g}" if int(ftype) == FAILURE_SLOW else "")})
+                f" {value:g}" if int(ftype) == FAILURE_SLOW else ""),
+            "level": {0: "healthy", 1: "failed", 2: None}.get(
+                int(ftype), None if int(ftype) != FAILURE_SLOW else self._health_level(value))})
         return mavlink.MAV_RESULT_IN_PROGRESS
 
     def _sim_answered(self, ack) -> None:
@@ -813,7 +816,7 @@ class FlightController:
         applied_usec = ack.result_param2 * 1000
         if ack.result == mavlink.MAV_RESULT_ACCEPTED:
             for r in job["rotors"]:
-                self._injected_at[r] = applied_usec
+                self._injected_at[r] = (applied_usec, job["level"])
             which = "every rotor" if len(job["rotors"]) == 8 else f"rotor {job['rotors'][0]}"
             self.say(f"failure injected: {which} {job['what']} at t={applied_usec * 1e-6:.3f} s",
                      status=f"injected: {which} {job['what']}")
@@ -892,24 +895,31 @@ class FlightController:
         self._w_now = w
         if self.core.fdi_mode == "manual":
             return
-        table, fdi = self.parameters, self.params.controller.fdi
+        table = self.parameters
         for i, wi in enumerate(w):
             name = _FDI_W_NAMES[i]
             table.set_live(name, wi)
             if abs(wi - self._fdi_sent[i]) > FDI_REPORT_STEP:
                 self._fdi_sent[i] = wi
                 self._send_gcs(self._param_value(name))
-            level = ("failed" if wi <= fdi.failed_below else
-                     "degraded" if wi < fdi.degraded_below else "healthy")
+            level = self._health_level(wi)
             if level != self._fdi_level[i]:
                 self._fdi_level[i] = level
                 text = (f"rotor {i + 1} {'healthy again' if level == 'healthy' else level}, "
                         f"effectiveness {wi:.2f}")
-                since = self._injected_at.pop(i + 1, None)
-                detail = (f" ({(time_usec - since) * 1e-3:.1f} ms after the injected failure "
-                          f"took effect)" if since is not None and level != "healthy" else "")
+                detail = ""
+                injected = self._injected_at.get(i + 1)
+                if injected is not None and injected[1] == level:
+                    del self._injected_at[i + 1]
+                    detail = (f" ({(time_usec - injected[0]) * 1e-3:.1f} ms after the injected "
+                              f"{'restore' if level == 'healthy' else 'failure'} took effect)")
                 self.say(text + detail, mavlink.MAV_SEVERITY_CRITICAL if level == "failed"
                          else mavlink.MAV_SEVERITY_WARNING, status=text)
+
+    def _health_level(self, w: float) -> str:
+        fdi = self.params.controller.fdi
+        return ("failed" if w <= fdi.failed_below else
+                "degraded" if w < fdi.degraded_below else "healthy")
 
     def _fdi_messages(self) -> list:
         t = self._boot_ms()

@@ -100,6 +100,10 @@ def test_a_total_failure_in_a_hover_is_detected_within_50_ms_and_flown_through(h
     # restored: the estimate comes back to 1
     assert inject(g, OK, 3)[-1] == M.MAV_RESULT_ACCEPTED
     g.wait(lambda g: any("rotor 3 healthy again" in t for t in g.texts()), 2.0, "the restore")
+    found = re.search(r"rotor 3 healthy again.*\(([\d.]+) ms after the injected restore",
+                      g.link.autopilot.output())
+    assert found
+    print(f"rotor 3 restored: healthy again {found[1]} ms after it took effect")
     g.pump(0.5)
     assert estimate(g, 3) > 0.95
 
@@ -115,6 +119,10 @@ def test_a_half_loss_reads_half_and_the_stream_is_at_least_10_hz(hovering):
     assert len(window) >= 10
     assert all(abs(w - 0.5) <= 0.05 for w in window), window
     assert any("rotor 5 degraded" in t for t in g.texts())
+    found = re.search(r"rotor 5 degraded.*\(([\d.]+) ms after the injected failure",
+                      g.link.autopilot.output())
+    assert found, g.link.autopilot.output()
+    print(f"50 % loss of rotor 5: reported degraded {found[1]} ms after it took effect")
     # FDI_RESET: every rotor healthy again (the estimate then finds the loss again)
     g.set_param("FDI_RESET", 1, M.MAV_PARAM_TYPE_INT32)
     assert any("FDI reset" in t for t in g.texts())
