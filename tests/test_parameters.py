@@ -89,7 +89,7 @@ def test_px4_parameters_have_px4_meanings_and_defaults(table):
               "SIM_BAT_MIN_PCT": 50.0}
     assert {n: table.get(n) for n in expect} == expect
     ints = {"SYS_FAILURE_EN", "COM_DL_LOSS_T", "NAV_DLL_ACT", "COM_OBL_RC_ACT", "MAV_SYS_ID",
-            "FC_RATE_HZ", "COM_LOW_BAT_ACT"}
+            "FC_RATE_HZ", "COM_LOW_BAT_ACT", "FDI_MODE", "FDI_RESET"}
     for d in table.definitions:
         assert d.type == ("INT32" if d.name in ints else "REAL32"), d.name
     assert dict(table.definition("NAV_DLL_ACT").values) == {
