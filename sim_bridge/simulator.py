@@ -141,7 +141,7 @@ class SimCounters:
     states_sent: int = 0        # distinct states, each with its own measurement
     resends: int = 0            # repeated transmissions of a state
     stale: int = 0              # controls older than the newest (real time) or t_k (lockstep)
-    future: int = 0             # lockstep: controls for a time not yet reached
+    future: int = 0             # controls for a time not yet reached
     foreign: int = 0            # frames not from the controller or not actuator controls
     invalid: int = 0            # actuator controls with unusable values
     mode_mismatch: int = 0      # controls whose lockstep flag disagrees with the mode
@@ -528,6 +528,10 @@ class Simulator:
 
     # ----------------------------------------------------------- real time
     def command_realtime(self, cmd: hil.ActuatorCommand, now_ns: int) -> None:
+        if cmd.time_usec > self.time_usec:
+            # a state not sent yet (a command from before a reset): it cannot be an answer
+            self.counters.future += 1
+            return
         if self.command is not None and cmd.time_usec < self.command.time_usec:
             self.counters.stale += 1
             return

@@ -90,7 +90,9 @@ def test_core_fdi_modes(paper_params):
     core.engage((0.0,) * 12, previous_command=[hover] * 8)
     dead = [0.0] + [hover] * 7
     out = core.step((0.0,) * 12, dead, Reference(0, 0, 0, 0), 0.0025)
-    assert out.w_est[0] == 0.0 and out.omega_cmd[0] == 0.0
+    # judged failed: no share of the allocation, only the FDI's probe speed
+    assert out.w_est[0] == 0.0
+    assert out.omega_cmd[0] == paper_params.controller.fdi.probe_speed_rad_s
     core.fdi_mode = "off"
     out = core.step((0.0,) * 12, dead, Reference(0, 0, 0, 0), 0.0025)
     assert out.w_est == (1.0,) * 8

@@ -474,7 +474,8 @@ def test_a_request_addressed_elsewhere_is_not_answered(target, answered):
 def test_every_default_stream_in_sitl_yaml_is_one_the_builders_make():
     from autopilot.config import load_sitl
     rates = load_sitl().stream_hz
-    assert set(rates) - {"MISSION_CURRENT"} <= set(tel.BUILDERS)
+    # MISSION_CURRENT is the mission server's, FDI_ESTIMATES the estimates (NAMED_VALUE_FLOAT)
+    assert set(rates) - {"MISSION_CURRENT", "FDI_ESTIMATES"} <= set(tel.BUILDERS)
     assert all(r >= 0.0 for r in rates.values())
     # PX4's normal-mode defaults where the project keeps them
     expect = {"SYS_STATUS": 1.0, "ATTITUDE_QUATERNION": 10.0, "GLOBAL_POSITION_INT": 5.0,
