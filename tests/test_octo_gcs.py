@@ -15,7 +15,8 @@ import pytest
 from conftest import free_udp_ports, start_autopilot, start_sim
 
 from autopilot.mavlink_udp import MavlinkUdp
-from gcs_tools import plan_file, params_file
+from autopilot.parameters import encode_value
+from gcs_tools import params_file, plan_file
 from gcs_tools.link import (
     M,
     UsageError,
@@ -23,8 +24,8 @@ from gcs_tools.link import (
     coerce_param_value,
     format_float32,
 )
-from gcs_tools.plan_file import MissionFileError, MissionItem
 from gcs_tools.params_file import ParamsFileError
+from gcs_tools.plan_file import MissionFileError, MissionItem
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
 NAN = math.nan
@@ -376,7 +377,7 @@ class ScriptedVehicle:
     def seen(self, m, data):
         if m.get_type() == "HEARTBEAT" and m.type == M.MAV_TYPE_GCS:
             self.gcs_heartbeats.append((time.monotonic(), m, data[0]))
-        elif m.get_type() == "COMMAND_LONG":
+        else:
             self.commands.append(m)
             for reply in self.answer(m, len(self.commands) - 1):
                 self.link.send(reply)
@@ -416,8 +417,13 @@ def test_gcs_heartbeat_at_1hz_as_255_190_in_mavlink2():
 
 
 def test_command_is_retried_with_the_confirmation_counting_up():
+    arms = []
+
     def answer(m, n):
-        return [] if n < 2 else [_ack(m, M.MAV_RESULT_ACCEPTED)]
+        if m.get_type() != "COMMAND_LONG" or m.command != M.MAV_CMD_COMPONENT_ARM_DISARM:
+            return []
+        arms.append(m)
+        return [] if len(arms) < 3 else [_ack(m, M.MAV_RESULT_ACCEPTED)]
     fake, v = _scripted(answer)
     try:
         res = v.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, ack_timeout=0.3)
@@ -425,12 +431,40 @@ def test_command_is_retried_with_the_confirmation_counting_up():
         v.close()
         fake.close()
     assert res.accepted
-    assert [c.confirmation for c in fake.commands] == [0, 1, 2]
-    assert all(c.param1 == 1 for c in fake.commands)
+    assert [c.confirmation for c in arms] == [0, 1, 2]
+    assert all(c.param1 == 1 for c in arms)
+
+
+def test_param_list_asks_again_for_what_the_stream_lost():
+    table = [("A", 1.5, 9), ("B", 7, 6), ("C", -2, 6), ("D", 0.25, 9), ("E", 3.0, 9)]
+
+    def value(i):
+        name, v, t = table[i]
+        return M.MAVLink_param_value_message(name.encode(), encode_value(v, t), t,
+                                             len(table), i)
+
+    def answer(m, n):
+        if m.get_type() == "PARAM_REQUEST_LIST":
+            return [value(i) for i in (0, 1, 3)]           # 2 and 4 lost
+        if m.get_type() == "PARAM_REQUEST_READ" and m.param_index >= 0:
+            return [value(m.param_index)]
+        return []
+    fake, v = _scripted(answer)
+    try:
+        params = v.param_list(quiet_s=0.3)
+    finally:
+        v.close()
+        fake.close()
+    assert [(p.name, p.value, p.index) for p in params] == [
+        ("A", 1.5, 0), ("B", 7, 1), ("C", -2, 2), ("D", 0.25, 3), ("E", 3.0, 4)]
+    reads = [m.param_index for m in fake.commands if m.get_type() == "PARAM_REQUEST_READ"]
+    assert reads == [2, 4]
 
 
 def test_in_progress_waits_for_the_final_ack_and_a_refusal_carries_its_reason():
     def answer(m, n):
+        if m.get_type() != "COMMAND_LONG" or m.command == M.MAV_CMD_REQUEST_MESSAGE:
+            return []
         if m.command == M.MAV_CMD_INJECT_FAILURE:
             return [_ack(m, M.MAV_RESULT_IN_PROGRESS)]
         return [M.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, b"no, because"),
@@ -445,7 +479,8 @@ def test_in_progress_waits_for_the_final_ack_and_a_refusal_carries_its_reason():
         threading.Thread(target=late_final, daemon=True).start()
         res = v.command(M.MAV_CMD_INJECT_FAILURE, 101, 1, 3, 0, ack_timeout=0.5)
         assert res.accepted
-        assert len(fake.commands) == 1
+        assert [m.command for m in fake.commands if m.get_type() == "COMMAND_LONG"
+                and m.command == M.MAV_CMD_INJECT_FAILURE] == [M.MAV_CMD_INJECT_FAILURE]
         res = v.command(M.MAV_CMD_NAV_LAND, check=False)
         assert res.name == "MAV_RESULT_DENIED" and res.texts == ("no, because",)
     finally:
@@ -468,6 +503,10 @@ def test_status_json_of_the_grounded_vehicle(vehicle):
     assert len(s["effectiveness"]) == 8
     text = vehicle("status").stdout
     assert "POSCTL" in text and "ON_GROUND" in text and "rad/s" in text
+    r = vehicle("--system", "7", "--timeout", "1.5", "status", rc=3)
+    assert "no system 7 heard" in r.stderr
+    r = vehicle("mission", "start", rc=4)
+    assert "no mission" in r.stderr
 
 
 def test_params_get_set_and_refusals(vehicle):
@@ -551,6 +590,10 @@ def test_mission_upload_and_download_plan_and_wpl(vehicle, tmp_path):
     assert "MAV_MISSION_INVALID_PARAM1" in r.stderr and "item 1" in r.stderr
     assert "NAV_WAYPOINT" in r.stderr
     assert same_items(plan_file.parse_wpl(vehicle("mission", "download").stdout), items[:2])
+    # started on the ground (disarmed), the vehicle is in AUTO.MISSION and waits to arm
+    assert vehicle("mission", "start").stdout.strip() == "mission started at item 0"
+    assert vehicle.status()["mode"] == "AUTO.MISSION"
+    vehicle("mode", "position")
     assert vehicle("mission", "clear").stdout.strip() == "mission cleared"
     assert plan_file.parse_wpl(vehicle("mission", "download").stdout) == []
     r = vehicle("mode", "mission", rc=4)
