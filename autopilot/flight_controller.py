@@ -928,6 +928,11 @@ class FlightController:
         authority, saturated = self._allocation
         msgs.append(mavlink.MAVLink_named_value_float_message(t, b"CA_AUTH", authority))
         msgs.append(mavlink.MAVLink_named_value_float_message(t, b"CA_SAT", saturated))
+        if self.armed and self.sample is not None:
+            # the flight's time: simulation time since arming (what the disturbances and
+            # the plant run on), for a ground station that flies a schedule on it
+            msgs.append(mavlink.MAVLink_named_value_float_message(
+                t, b"T_FLIGHT", (self.sample.time_usec - self._arm_usec) * 1e-6))
         return msgs
 
     def _nav_command(self, msg) -> tuple[int, str] | None:

@@ -37,6 +37,7 @@ from gcs_tools.link import GcsError, Refused, Vehicle
 SETPOINT_HZ = 50.0
 PRESTREAM_S = 0.5
 SETTLE_S = 1.0                 # armed, before the setpoints start
+START_S = SETTLE_S + PRESTREAM_S   # the scenario's t = 0, in simulation time since arming
 LAND_TIMEOUT_S = 60.0
 #: message id -> rate (Hz) while flying
 STREAMS_HZ = {M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100.0,
@@ -78,10 +79,13 @@ def failure_params(fault: FaultEvent) -> tuple[float, float, float, float]:
 
 
 class VehicleClock:
-    """The vehicle's ``time_boot_ms``, carried forward between its ATTITUDE messages."""
+    """The vehicle's clocks, carried forward between their messages: ``time_boot_ms`` (of
+    its ATTITUDE) and the flight's time ``T_FLIGHT`` (simulation time since arming, the
+    time the plant and its disturbances run on)."""
 
     def __init__(self, vehicle: Vehicle):
         self.vehicle = vehicle
+        self.since = -math.inf          # T_FLIGHT received before this is of another flight
 
     def now_ms(self) -> float:
         att = self.vehicle.latest("ATTITUDE")
@@ -89,6 +93,15 @@ class VehicleClock:
         if att is None or age is None:
             raise GcsError("the vehicle sends no ATTITUDE: no vehicle time", 3)
         return att.time_boot_ms + age * 1e3
+
+    def flight_s(self) -> float | None:
+        """Simulation time since arming (None: not reported yet)."""
+        with self.vehicle._cond:
+            entry = self.vehicle._named.get("T_FLIGHT")
+        if entry is None or entry[0] < self.since:
+            return None
+        received, value = entry
+        return value + (time.monotonic() - received)
 
 
 def _progress(text: str) -> None:
@@ -98,7 +111,9 @@ def _progress(text: str) -> None:
 
 def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
         say=lambda line: print(line, file=sys.stderr, flush=True)) -> FlownScenario:
-    """Fly ``scenario`` once (see the module documentation)."""
+    """Fly ``scenario`` once (see the module documentation).  The scenario's t = 0 is
+    ``START_S`` of simulation time after arming, so that every flight meets the same
+    disturbances at the same point of its schedule."""
     if vehicle.armed:
         raise GcsError("the vehicle is armed: land and disarm it first", 4)
     flown = FlownScenario(scenario)
@@ -119,8 +134,11 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
     reference = scenario.reference
     vehicle.add_listener(record)
     try:
+        clock.since = time.monotonic()
         vehicle.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        vehicle.sleep(SETTLE_S)
+        if not vehicle.wait_until(lambda: (clock.flight_s() or 0.0) >= SETTLE_S,
+                                  SETTLE_S + 3.0):
+            raise GcsError("the vehicle reports no flight time (T_FLIGHT)", 3)
 
         def setpoint(t: float, now_ms: float) -> None:
             ref = reference.at(max(0.0, t))
@@ -131,12 +149,11 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
             vehicle.send(msg)
             record(msg)
 
-        end = time.monotonic() + PRESTREAM_S
-        while time.monotonic() < end:
+        while clock.flight_s() < START_S:
             setpoint(0.0, clock.now_ms())
-            vehicle.sleep(1.0 / SETPOINT_HZ)
-        flown.t0_ms = clock.now_ms()
-        setpoint(0.0, flown.t0_ms)
+            vehicle.sleep(min(1.0 / SETPOINT_HZ, max(0.0, START_S - clock.flight_s())))
+        flown.t0_ms = clock.now_ms() - (clock.flight_s() - START_S) * 1e3
+        setpoint(0.0, clock.now_ms())
         offboard = modes.OFFBOARD
         vehicle.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                         offboard.main, offboard.sub)
@@ -146,7 +163,7 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
         in_offboard = False
         while True:
             now_ms = clock.now_ms()
-            t = (now_ms - flown.t0_ms) * 1e-3
+            t = clock.flight_s() - START_S
             if t >= duration:
                 break
             setpoint(t, now_ms)

@@ -47,7 +47,8 @@ telemetry_hz:                  # streams on every GCS link
     MISSION_CURRENT: 1.0
     # not a message: the FDI's estimates as NAMED_VALUE_FLOAT FDI_W1..FDI_W8, and the
     # allocation's authority level CA_AUTH (0 full, 1 no yaw, 2 thrust only, 3 none) and
-    # CA_SAT (1: saturated), for plotting (SET_MESSAGE_INTERVAL of NAMED_VALUE_FLOAT,
+    # CA_SAT (1: saturated), and while armed T_FLIGHT (simulation time since arming, s),
+    # for plotting and for flying a schedule (SET_MESSAGE_INTERVAL of NAMED_VALUE_FLOAT,
     # id 251, sets this rate)
     FDI_ESTIMATES: 20.0
 realtime:
