@@ -1053,7 +1053,7 @@ class FlightController:
                 return mavlink.MAV_RESULT_ACCEPTED
             if not (forced or self.landed()):
                 self.say("disarm refused: in flight (force with param2 21196)",
-                         mavlink.MAV_SEVERITY_WARNING)
+                         mavlink.MAV_SEVERITY_WARNING, status="disarm refused: in flight")
                 return mavlink.MAV_RESULT_DENIED
             self.disarm("forced" if forced else "")
             return mavlink.MAV_RESULT_ACCEPTED

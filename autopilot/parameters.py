@@ -23,12 +23,11 @@ protocol.  The table is the fixed list of ``params/mavlink_parameters.yaml``
 
 from __future__ import annotations
 
-import os
 import re
 import struct
-import tempfile
 from pathlib import Path
 
+from autopilot.atomic_file import write_atomically
 from autopilot.config import ConfigError, ControllerParams, Params, SitlParams
 from autopilot.parameter_spec import ParameterDef, format_value, load_mavlink_parameters
 
@@ -261,25 +260,7 @@ class ParameterTable:
         lines = [FILE_HEADER]
         for name, value in self.non_default().items():
             lines.append(f"{name}: {value if isinstance(value, int) else repr(float(value))}\n")
-        directory = path.parent if str(path.parent) else Path(".")
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write("".join(lines))
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
-        dir_fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        write_atomically(path, "".join(lines))
 
     def read_file(self, path: str | Path) -> list | None:
         """The values of a saved file, validated, as a full list by index (defaults for

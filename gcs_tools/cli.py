@@ -21,6 +21,7 @@ import sys
 import time
 
 from autopilot import modes
+from autopilot.atomic_file import write_atomically
 from gcs_tools import status as status_mod
 from gcs_tools.link import (
     DEFAULT_URL,
@@ -45,7 +46,6 @@ from gcs_tools.plan_file import (
     format_plan,
     format_wpl,
     read_mission,
-    write_atomic,
 )
 
 PROG = "octo-gcs"
@@ -538,7 +538,7 @@ def cmd_mission_download(args) -> int:
         sys.stdout.write(text)
         return 0
     try:
-        write_atomic(args.file, text)
+        write_atomically(args.file, text)
     except OSError as exc:
         raise UsageError(f"cannot write {args.file}: {exc.strerror or exc}") from None
     print(f"downloaded {len(items)} mission item{'s' if len(items) != 1 else ''} to "

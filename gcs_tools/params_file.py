@@ -32,9 +32,9 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from autopilot.atomic_file import write_atomically
 from autopilot.parameters import encode_value, type_name
 from gcs_tools.link import format_param
-from gcs_tools.plan_file import write_atomic
 
 HEADER_COLUMNS = "# Vehicle-Id Component-Id Name Value Type"
 SUPPORTED_TYPES = {1: "UINT8", 2: "INT8", 3: "UINT16", 4: "INT16", 5: "UINT32", 6: "INT32",
@@ -75,7 +75,7 @@ def format_params_file(params, system_id: int, component_id: int, *, stack: str 
 
 
 def write_params_file(path, params, system_id: int, component_id: int, **header) -> None:
-    write_atomic(path, format_params_file(params, system_id, component_id, **header))
+    write_atomically(path, format_params_file(params, system_id, component_id, **header))
 
 
 def _id(text: str, what: str, path, number: int) -> int:

@@ -28,12 +28,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as M
+
+from autopilot.atomic_file import write_atomically
 
 WPL_HEADER = "QGC WPL 110"
 PLAN_VEHICLE_TYPE = M.MAV_TYPE_OCTOROTOR
@@ -155,23 +155,6 @@ def _read_text(path) -> str:
         raise MissionFileError(path, "", f"cannot read: {exc.strerror or exc}") from None
 
 
-def write_atomic(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed over it."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def read_mission(path) -> list[MissionItem]:
     """A ``.plan`` or a WPL file, told apart by its content."""
     text = _read_text(path)
@@ -183,9 +166,9 @@ def read_mission(path) -> list[MissionItem]:
 def write_mission(path, items: list[MissionItem], home=None) -> None:
     """``.plan`` unless the name ends in ``.txt``/``.waypoints``/``.wpl`` (QGC WPL 110)."""
     if Path(path).suffix.lower() in (".txt", ".waypoints", ".wpl", ".mission"):
-        write_atomic(path, format_wpl(items))
+        write_atomically(path, format_wpl(items))
     else:
-        write_atomic(path, format_plan(items, home))
+        write_atomically(path, format_plan(items, home))
 
 
 # ---------------------------------------------------------------------- WPL 110
