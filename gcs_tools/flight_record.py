@@ -62,8 +62,30 @@ def _injected(msg, series: dict, t: float) -> None:
             series[f"w_true{r}"].add(t, value)
 
 
-def series_from_messages(messages: Iterable, omega_max: float) -> dict:
-    """Per column, the (vehicle time in s, value) series found in ``messages``."""
+def flight_clock(messages: Iterable):
+    """The vehicle's ``time_boot_ms`` -> flight time (s) map, from its ``T_FLIGHT`` reports
+    (simulation time since arming; NAMED_VALUE_FLOAT carries both), or None without any.
+    Simulation time can fall behind the wall clock (a stalled machine drops steps), so
+    two flights are compared on it, not on ``time_boot_ms``."""
+    boot, flight = [], []
+    for m in messages:
+        if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "T_FLIGHT":
+            if boot and (m.time_boot_ms <= boot[-1] or m.value < flight[-1]):
+                if m.value < flight[-1]:          # a new flight: keep the last one's map
+                    boot, flight = [], []
+                else:
+                    continue
+            boot.append(m.time_boot_ms)
+            flight.append(m.value)
+    if len(boot) < 2:
+        return None
+    b, f = np.asarray(boot, float), np.asarray(flight, float)
+    return lambda ms: float(np.interp(ms, b, f))
+
+
+def series_from_messages(messages: Iterable, omega_max: float, clock=None) -> dict:
+    """Per column, the (time in s, value) series found in ``messages``: vehicle time
+    (``time_boot_ms``), or what ``clock`` makes of it."""
     series = {c: _Series() for c in COLUMNS if c != "t"}
     for r in range(1, N_ROTORS + 1):
         series[f"w_true{r}"].add(-math.inf, 1.0)
@@ -74,7 +96,7 @@ def series_from_messages(messages: Iterable, omega_max: float) -> dict:
             now_ms = msg.time_boot_ms
         if now_ms is None:
             continue
-        t = now_ms * 1e-3
+        t = now_ms * 1e-3 if clock is None else clock(now_ms)
         if kind == "ATTITUDE":
             for c, v in (("phi", msg.roll), ("theta", msg.pitch), ("psi", msg.yaw),
                          ("p", msg.rollspeed), ("q", msg.pitchspeed), ("r", msg.yawspeed)):
@@ -132,14 +154,19 @@ def _interpolated(s: _Series, grid: np.ndarray, unwrap: bool = False) -> np.ndar
     return out
 
 
-def flight_log(messages: Iterable, t0_ms: float, duration_s: float, omega_max: float,
-               rate_hz: float = GRID_HZ) -> dict:
-    """The flight log (column -> array) of ``messages`` from vehicle time ``t0_ms`` for
-    ``duration_s`` on a ``rate_hz`` grid; ``t`` counts from ``t0``."""
-    series = series_from_messages(messages, omega_max)
+def flight_log(messages: list, t0: float, duration_s: float, omega_max: float,
+               rate_hz: float = GRID_HZ, on_flight_time: bool = False) -> dict:
+    """The flight log (column -> array) of ``messages`` from ``t0`` for ``duration_s`` on
+    a ``rate_hz`` grid; ``t`` counts from ``t0``.  ``t0`` is vehicle time in ms, or with
+    ``on_flight_time`` flight time in s (the messages' times mapped by
+    :func:`flight_clock`)."""
+    clock = flight_clock(messages) if on_flight_time else None
+    if on_flight_time and clock is None:
+        raise ValueError("no T_FLIGHT in the telemetry: no flight time")
+    series = series_from_messages(messages, omega_max, clock)
     n = int(math.floor(duration_s * rate_hz + 1e-9)) + 1
     t = np.arange(n) / rate_hz
-    grid = t0_ms * 1e-3 + t
+    grid = (t0 if on_flight_time else t0 * 1e-3) + t
     log = {"t": t}
     for column in COLUMNS[1:]:
         s = series[column]
@@ -181,4 +208,8 @@ def tlog_flight_log(path, omega_max: float | None = None) -> dict:
     span = setpoints if len(setpoints) > 1 else timed
     if len(span) < 2:
         raise ValueError(f"{path}: no flight telemetry in this log")
-    return flight_log(messages, span[0], (span[-1] - span[0]) * 1e-3, omega_max)
+    clock = flight_clock(messages)
+    if clock is None:
+        return flight_log(messages, span[0], (span[-1] - span[0]) * 1e-3, omega_max)
+    start, end = clock(span[0]), clock(span[-1])
+    return flight_log(messages, start, end - start, omega_max, on_flight_time=True)

@@ -61,8 +61,9 @@ class FlownScenario:
     landed: bool = False
 
     def log(self, omega_max: float) -> dict:
-        return flight_record.flight_log(self.messages, self.t0_ms, self.scenario.duration_s,
-                                        omega_max)
+        """On the flight's simulation time, from the scenario's t = 0."""
+        return flight_record.flight_log(self.messages, START_S, self.scenario.duration_s,
+                                        omega_max, on_flight_time=True)
 
 
 def failure_params(fault: FaultEvent) -> tuple[float, float, float, float]:

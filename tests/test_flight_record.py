@@ -37,7 +37,7 @@ def stream(seconds=2.0, t0_ms=10_000):
 
 
 def test_columns_states_demands_and_the_injected_failure():
-    log = flight_log(stream(), t0_ms=10_000, duration_s=2.0, omega_max=OMEGA_MAX)
+    log = flight_log(stream(), t0=10_000, duration_s=2.0, omega_max=OMEGA_MAX)
     assert set(log) == set(COLUMNS)
     assert_allclose(log["t"][:3], [0.0, 0.01, 0.02])
     assert_allclose(log["x"], log["t"], atol=1e-9)           # interpolated on the grid
@@ -53,12 +53,29 @@ def test_columns_states_demands_and_the_injected_failure():
 
 
 def test_rows_without_telemetry_are_left_out():
-    log = flight_log(stream(1.0, t0_ms=10_500), t0_ms=10_000, duration_s=2.0,
+    log = flight_log(stream(1.0, t0_ms=10_500), t0=10_000, duration_s=2.0,
                      omega_max=OMEGA_MAX)
     assert log["t"][0] == pytest.approx(0.5) and log["t"][-1] == pytest.approx(1.5)
     assert np.all(np.isfinite(log["x"]))
 
 
 def test_no_telemetry_no_rows():
-    log = flight_log([], t0_ms=0, duration_s=1.0, omega_max=OMEGA_MAX)
+    log = flight_log([], t0=0, duration_s=1.0, omega_max=OMEGA_MAX)
     assert len(log["t"]) == 0
+
+
+def test_on_flight_time_a_stall_of_the_simulation_is_taken_out():
+    """The simulation stalls 100 ms at 1 s (it drops steps): on the vehicle's clock the
+    motion seems to pause, on flight time (T_FLIGHT) it does not."""
+    msgs = []
+    for k in range(201):
+        ms = 10_000 + 10 * k
+        flight = k * 0.01 if k <= 100 else k * 0.01 - 0.1 * min(1.0, (k - 100) / 10)
+        msgs.append(M.MAVLink_named_value_float_message(ms, b"T_FLIGHT", flight))
+        msgs.append(M.MAVLink_attitude_message(ms, 0, 0, 0, 0, 0, 0))
+        msgs.append(M.MAVLink_local_position_ned_message(ms, flight, 0, 0, 1.0, 0, 0))
+    log = flight_log(msgs, t0=0.0, duration_s=1.8, omega_max=OMEGA_MAX, on_flight_time=True)
+    assert_allclose(log["x"], log["t"], atol=1e-9)          # x moved with flight time
+    with pytest.raises(ValueError, match="T_FLIGHT"):
+        flight_log(stream(), t0=0.0, duration_s=1.0, omega_max=OMEGA_MAX,
+                   on_flight_time=True)
