@@ -160,15 +160,20 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
                         offboard.main, offboard.sub)
         pending = list(scenario.faults)
         duration = scenario.duration_s
+        # the instants the demand steps or a fault is due: each is sent at its time, not
+        # at the next 50 Hz tick (a step 20 ms late moves the whole response by 20 ms)
+        events = sorted({c.t for c in reference.changes if 0.0 < c.t < duration}
+                        | {f.t for f in pending if 0.0 < f.t < duration})
         next_tick = time.monotonic()
         in_offboard = False
+        not_before = 0.0
         while True:
             now_ms = clock.now_ms()
-            t = clock.flight_s() - START_S
+            t = max(clock.flight_s() - START_S, not_before)
             if t >= duration:
                 break
             setpoint(t, now_ms)
-            while pending and pending[0].t <= t:
+            while pending and pending[0].t <= t + 1e-9:
                 fault = pending.pop(0)
                 params = failure_params(fault)
                 msg = M.MAVLink_command_long_message(
@@ -185,8 +190,21 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
                 raise Refused(f"the vehicle left OFFBOARD for {vehicle.mode_name()} at "
                               f"t={t:.2f} s")
             _progress(f"flying {scenario.name}: t = {t:6.2f} / {duration:g} s")
+            while events and events[0] <= t + 1e-9:
+                events.pop(0)
             next_tick += 1.0 / SETPOINT_HZ
-            vehicle.sleep(max(0.0, next_tick - time.monotonic()))
+            until_tick = next_tick - time.monotonic()
+            if events and events[0] - t < until_tick:
+                # wake for the event: spin the last millisecond on the flight clock
+                event = events.pop(0)
+                vehicle.sleep(max(0.0, event - t - 0.002))
+                while clock.flight_s() - START_S < event:
+                    time.sleep(0.0002)
+                not_before = event
+                next_tick -= 1.0 / SETPOINT_HZ          # not a tick
+                continue
+            not_before = 0.0
+            vehicle.sleep(max(0.0, until_tick))
         _progress("")
         vehicle.command(M.MAV_CMD_NAV_LAND)
         flown.landed = vehicle.wait_until(lambda: not vehicle.armed, LAND_TIMEOUT_S)

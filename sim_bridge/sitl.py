@@ -82,6 +82,7 @@ def connection_help(gcs_remote_ports: list[int]) -> str:
     if api:
         lines.append(f"  MAVSDK:         udpin://0.0.0.0:{api}")
         lines.append(f"  pymavlink:      mavutil.mavlink_connection('udpin:127.0.0.1:{api}')")
+        lines.append(f"  octo-gcs:       octo-gcs --connect udpin:127.0.0.1:{api} status")
     return "\n".join(lines)
 
 

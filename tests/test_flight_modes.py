@@ -274,7 +274,7 @@ def test_the_battery_runs_down_warns_and_lands_at_critical(grounded_vehicle):
     g.wait(lambda g: "BATTERY_STATUS" in g.latest, 5.0, "BATTERY_STATUS")
     assert g.latest["BATTERY_STATUS"].battery_remaining == 100
     g.set_param("SIM_BAT_MIN_PCT", 0.0)
-    g.set_param("SIM_BAT_DRAIN", 25.0)                 # a full pack lasts 25 s of hover
+    g.set_param("SIM_BAT_DRAIN", 15.0)                 # a full pack lasts 15 s of hover
     g.set_param("COM_LOW_BAT_ACT", 2, M.MAV_PARAM_TYPE_INT32)        # land at critical
     g.take_off(2.0)
     g.wait(lambda g: any("Low battery" in t for t in g.texts()), 30.0, "the low warning")
