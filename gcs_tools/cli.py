@@ -22,6 +22,7 @@ import time
 
 from autopilot import modes
 from autopilot.atomic_file import write_atomically
+from autopilot.cli.common import int_in_range
 from gcs_tools import status as status_mod
 from gcs_tools.link import (
     DEFAULT_URL,
@@ -112,24 +113,8 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def _system_id(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a system id, got {text!r}") from None
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"a system id is 1..255, got {v}")
-    return v
-
-
-def _rotor(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rotor number, got {text!r}") from None
-    if not 0 <= v <= 8:
-        raise argparse.ArgumentTypeError(f"rotors are 1..8 (0: all), got {v}")
-    return v
+_system_id = int_in_range("system id", 1, 255)
+_rotor = int_in_range("rotor number", 0, 8, "rotors are 1..8 (0: all)")
 
 
 def _unit_interval(text: str) -> float:

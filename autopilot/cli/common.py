@@ -65,6 +65,20 @@ def warn_if_exposed(prog: str, host: str) -> None:
               file=sys.stderr, flush=True)
 
 
+def int_in_range(what: str, lo: int, hi: int, range_text: str | None = None):
+    """An argparse type: an integer ``lo..hi`` ("expected a WHAT, got ..." otherwise)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {what}, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(
+                f"{range_text or f'a {what} is {lo}..{hi}'}, got {value}")
+        return value
+    return parse
+
+
 def port_arg(text: str) -> int:
     try:
         value = int(text)
