@@ -96,7 +96,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import command_params, hil, modes, telemetry
+from autopilot import command_params, failures, hil, modes, telemetry
 from autopilot.battery import BatteryMonitor, BatteryPack
 from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
@@ -143,9 +143,6 @@ _STREAM_IDS = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in _STR
 FDI_MODE_NAMES = ("off", "estimate", "manual")          # FDI_MODE 0, 1, 2
 _FDI_W_NAMES = tuple(f"FDI_W{i}" for i in range(1, 9))
 FDI_REPORT_STEP = 0.05       # an estimate that moved more than this is sent unsolicited
-FAILURE_UNIT_SYSTEM_MOTOR = 101
-FAILURE_SLOW = 5
-FAILURE_TYPES = {0: "restore", 1: "off", 2: "stuck", FAILURE_SLOW: "slow"}
 
 
 def _first_msgid(data: bytes) -> int | None:
@@ -769,38 +766,33 @@ class FlightController:
             self.say("failure injection refused: SYS_FAILURE_EN is 0", warn)
             return mavlink.MAV_RESULT_DENIED
         unit, ftype, instance, value = msg.param1, msg.param2, msg.param3, msg.param4
-        if not (math.isfinite(unit) and int(unit) == FAILURE_UNIT_SYSTEM_MOTOR):
-            self.say(f"failure injection: unit {unit:g} not supported (motors: 101)", warn)
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        if not (math.isfinite(ftype) and int(ftype) in FAILURE_TYPES):
-            self.say(f"failure injection: type {ftype:g} not supported (OK 0, OFF 1, "
-                     "STUCK 2, SLOW 5)", warn)
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        if not (math.isfinite(instance) and instance == int(instance) and 0 <= instance <= 8):
-            self.say(f"failure injection: no rotor {instance:g} (1..8, 0: all)", warn)
+        slow = math.isfinite(ftype) and int(ftype) == failures.SLOW
+        if slow and math.isnan(value):
+            value = self.parameters.get("SYS_FAIL_SLOW_W")
+        try:
+            faults = failures.faults_of(unit, ftype, instance, value)
+        except ValueError as exc:
+            self.say(f"failure injection: {exc}", warn)
             return mavlink.MAV_RESULT_DENIED
-        if int(ftype) == FAILURE_SLOW:
-            if math.isnan(value):
-                value = self.parameters.get("SYS_FAIL_SLOW_W")
-            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-                self.say(f"failure injection: effectiveness {value:g} not within 0..1", warn)
-                return mavlink.MAV_RESULT_DENIED
+        if faults is None:
+            self.say(f"failure injection: unit {unit:g} type {ftype:g} not supported "
+                     f"(motors {failures.MOTOR}: OK, OFF, STUCK, SLOW)", warn,
+                     status="failure injection: not supported")
+            return mavlink.MAV_RESULT_UNSUPPORTED
         if not self.link_ok:
             self.say("failure injection refused: no simulator", warn)
             return mavlink.MAV_RESULT_FAILED
         self.sim.send(mavlink.MAVLink_command_long_message(
             self.sitl.sim_system_id, self.sitl.sim_component_id,
             mavlink.MAV_CMD_INJECT_FAILURE, 0, unit, ftype, instance,
-            value if int(ftype) == FAILURE_SLOW else 0.0, 0, 0, 0))
-        rotors = list(range(1, 9)) if int(instance) == 0 else [int(instance)]
+            value if slow else 0.0, 0, 0, 0))
+        truth = faults[0].true_effectiveness
         self._sim_jobs.append({
             "command": mavlink.MAV_CMD_INJECT_FAILURE, "link": self._command_link,
             "to": (msg.get_srcSystem(), msg.get_srcComponent()),
-            "deadline": time.monotonic() + self.sitl.link_timeout_s, "rotors": rotors,
-            "what": f"{FAILURE_TYPES[int(ftype)]}" + (
-                f" {value:g}" if int(ftype) == FAILURE_SLOW else ""),
-            "level": {0: "healthy", 1: "failed", 2: None}.get(
-                int(ftype), None if int(ftype) != FAILURE_SLOW else self._health_level(value))})
+            "deadline": time.monotonic() + self.sitl.link_timeout_s,
+            "rotors": [f.rotor for f in faults], "what": failures.describe(faults),
+            "level": None if truth is None else self._health_level(truth)})
         return mavlink.MAV_RESULT_IN_PROGRESS
 
     def _sim_answered(self, ack) -> None:
@@ -817,9 +809,8 @@ class FlightController:
         if ack.result == mavlink.MAV_RESULT_ACCEPTED:
             for r in job["rotors"]:
                 self._injected_at[r] = (applied_usec, job["level"])
-            which = "every rotor" if len(job["rotors"]) == 8 else f"rotor {job['rotors'][0]}"
-            self.say(f"failure injected: {which} {job['what']} at t={applied_usec * 1e-6:.3f} s",
-                     status=f"injected: {which} {job['what']}")
+            self.say(f"failure injected: {job['what']} at t={applied_usec * 1e-6:.3f} s",
+                     status=f"injected: {job['what']}")
         self._final_ack(job, ack.result)
 
     def _final_ack(self, job: dict, result: int) -> None:

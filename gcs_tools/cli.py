@@ -20,7 +20,7 @@ import math
 import sys
 import time
 
-from autopilot import modes
+from autopilot import failures, modes
 from autopilot.atomic_file import write_atomically
 from autopilot.cli.common import int_in_range
 from gcs_tools import status as status_mod
@@ -50,8 +50,6 @@ from gcs_tools.plan_file import (
 )
 
 PROG = "octo-gcs"
-FAILURE_UNIT_SYSTEM_MOTOR = 101
-FAILURE_TYPES = {"restore": 0, "off": 1, "stuck": 2, "effectiveness": 5}   # MAV FAILURE_TYPE
 FDI_MODES = {0: "off", 1: "estimate", 2: "manual"}
 WPL_SUFFIXES = (".txt", ".waypoints", ".wpl", ".mission")
 GLOBAL_DEFAULTS = {"connect": DEFAULT_URL, "timeout": 10.0, "system": None}
@@ -331,8 +329,10 @@ def cmd_inject(args) -> int:
         def waiting(progress):
             _progress_line(f"{rotor}: the simulator is applying it...")
         try:
-            v.command(M.MAV_CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPES[kind],
-                      args.rotor, x, on_progress=waiting)
+            ftype = {"restore": failures.OK, "off": failures.OFF, "stuck": failures.STUCK,
+                     "effectiveness": failures.SLOW}[kind]
+            v.command(M.MAV_CMD_INJECT_FAILURE, failures.MOTOR, ftype, args.rotor, x,
+                      on_progress=waiting)
         finally:
             _end_progress()
     print(f"{rotor} {what}")
@@ -377,13 +377,18 @@ def _matches(name: str, pattern: str | None) -> bool:
     return pattern.upper() in name.upper()
 
 
+def _all_params(v: Vehicle) -> list:
+    """Every parameter, the download's progress shown on a terminal."""
+    progress = Progress("parameters")
+    try:
+        return v.param_list(progress)
+    finally:
+        progress.close()
+
+
 def cmd_params_list(args) -> int:
     with _connect(args) as v:
-        progress = Progress("parameters")
-        try:
-            params = v.param_list(progress)
-        finally:
-            progress.close()
+        params = _all_params(v)
     for p in params:
         if _matches(p.name, args.pattern):
             print(f"{p.name:<16} {p.text()}")
@@ -418,11 +423,7 @@ def _version_header(v: Vehicle) -> dict:
 
 def cmd_params_save(args) -> int:
     with _connect(args) as v:
-        progress = Progress("parameters")
-        try:
-            params = v.param_list(progress)
-        finally:
-            progress.close()
+        params = _all_params(v)
         header = _version_header(v)
         system, component = v.target_system, v.target_component
     try:
@@ -443,11 +444,7 @@ def _differs(file_value, vehicle_value) -> bool:
 def cmd_params_load(args) -> int:
     lines: list[ParamLine] = read_params_file(args.file)      # before anything is sent
     with _connect(args) as v:
-        progress = Progress("parameters")
-        try:
-            table = {p.name: p for p in v.param_list(progress)}
-        finally:
-            progress.close()
+        table = {p.name: p for p in _all_params(v)}
         changes = []
         for line in lines:
             if line.component not in (0, v.target_component):

@@ -22,12 +22,12 @@ import math
 from collections.abc import Iterable
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as M
 
+from autopilot import failures
 from autopilot.flight_log import COLUMNS, N_ROTORS
 from autopilot.hil import RPM_PER_RAD_S
 
-MAV_CMD_INJECT_FAILURE = 420
-FAILURE_UNIT_SYSTEM_MOTOR = 101
 GRID_HZ = 100.0
 
 _HELD = {"x_ref", "y_ref", "z_ref", "psi_c", "saturated", "authority",
@@ -48,18 +48,14 @@ class _Series:
 
 
 def _injected(msg, series: dict, t: float) -> None:
-    """An INJECT_FAILURE's effect on ``w_true`` (1-based rotor, 0: all)."""
-    if int(msg.param1) != FAILURE_UNIT_SYSTEM_MOTOR or not math.isfinite(msg.param3):
-        return
-    kind, rotor = int(msg.param2), int(msg.param3)
-    value = {0: 1.0, 1: 0.0, 2: math.nan}.get(kind)
-    if kind == 5:
-        value = msg.param4 if math.isfinite(msg.param4) else math.nan
-    if value is None and kind != 5:
-        return
-    for r in (range(1, N_ROTORS + 1) if rotor == 0 else (rotor,)):
-        if 1 <= r <= N_ROTORS:
-            series[f"w_true{r}"].add(t, value)
+    """An INJECT_FAILURE's effect on ``w_true`` (a stuck rotor's is unknown: NaN)."""
+    try:
+        faults = failures.faults_of(msg.param1, msg.param2, msg.param3, msg.param4, t)
+    except ValueError:
+        return                           # refused by the vehicle as well
+    for fault in faults or ():
+        truth = fault.true_effectiveness
+        series[f"w_true{fault.rotor}"].add(t, math.nan if truth is None else truth)
 
 
 def flight_clock(messages: Iterable):
@@ -126,7 +122,7 @@ def series_from_messages(messages: Iterable, omega_max: float, clock=None) -> di
                 series["z_ref"].add(t, msg.z)
             if not msg.type_mask & (1 << 10):
                 series["psi_c"].add(t, msg.yaw)
-        elif kind == "COMMAND_LONG" and msg.command == MAV_CMD_INJECT_FAILURE:
+        elif kind == "COMMAND_LONG" and msg.command == M.MAV_CMD_INJECT_FAILURE:
             _injected(msg, series, t)
     return series
 

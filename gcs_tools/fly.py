@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from autopilot import modes
+from autopilot import failures, modes
 from autopilot.config import Params
-from autopilot.scenario import FaultEvent, Scenario
+from autopilot.scenario import Scenario
 from gcs_tools import flight_record
 from gcs_tools.link import GcsError, Refused, Vehicle
 
@@ -56,7 +56,6 @@ POSITION_AND_YAW = 0b0000_1001_1111_1000
 class FlownScenario:
     scenario: Scenario
     messages: list = field(default_factory=list)
-    t0_ms: float = math.nan
     injected: list = field(default_factory=list)      # (t, fault, final MAV_RESULT)
     landed: bool = False
 
@@ -64,19 +63,6 @@ class FlownScenario:
         """On the flight's simulation time, from the scenario's t = 0."""
         return flight_record.flight_log(self.messages, START_S, self.scenario.duration_s,
                                         omega_max, on_flight_time=True)
-
-
-def failure_params(fault: FaultEvent) -> tuple[float, float, float, float]:
-    """MAV_CMD_INJECT_FAILURE param1..4 for a scenario fault."""
-    if fault.kind == "restore":
-        kind, value = 0, 0.0
-    elif fault.kind == "stuck":
-        kind, value = 2, 0.0
-    elif fault.effectiveness == 0.0:
-        kind, value = 1, 0.0
-    else:
-        kind, value = 5, fault.effectiveness
-    return 101.0, float(kind), float(fault.rotor), value
 
 
 class VehicleClock:
@@ -97,8 +83,7 @@ class VehicleClock:
 
     def flight_s(self) -> float | None:
         """Simulation time since arming (None: not reported yet)."""
-        with self.vehicle._cond:
-            entry = self.vehicle._named.get("T_FLIGHT")
+        entry = self.vehicle.named_value_received("T_FLIGHT")
         if entry is None or entry[0] < self.since:
             return None
         received, value = entry
@@ -153,7 +138,6 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
         while clock.flight_s() < START_S:
             setpoint(0.0, clock.now_ms())
             vehicle.sleep(min(1.0 / SETPOINT_HZ, max(0.0, START_S - clock.flight_s())))
-        flown.t0_ms = clock.now_ms() - (clock.flight_s() - START_S) * 1e3
         setpoint(0.0, clock.now_ms())
         offboard = modes.OFFBOARD
         vehicle.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -175,7 +159,7 @@ def fly(vehicle: Vehicle, scenario: Scenario, *, reboot: bool = True,
             setpoint(t, now_ms)
             while pending and pending[0].t <= t + 1e-9:
                 fault = pending.pop(0)
-                params = failure_params(fault)
+                params = failures.command_params(fault)
                 msg = M.MAVLink_command_long_message(
                     vehicle.target_system, vehicle.target_component,
                     M.MAV_CMD_INJECT_FAILURE, 0, *params, 0, 0, 0)

@@ -436,6 +436,11 @@ class Vehicle:
             entry = self._latest.get((self.target_system, mtype))
         return None if entry is None else time.monotonic() - entry[0]
 
+    def named_value_received(self, name: str) -> tuple[float, float] | None:
+        """``(monotonic time received, value)`` of the newest NAMED_VALUE_FLOAT ``name``."""
+        with self._cond:
+            return self._named.get(name)
+
     def named_value(self, name: str, max_age: float | None = None) -> float | None:
         with self._cond:
             entry = self._named.get(name)

@@ -104,11 +104,11 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import hil
+from autopilot import failures, hil
 from autopilot.config import Params, SitlParams
 from autopilot.mavlink_codec import HIL_ACTUATOR_CONTROLS
 from autopilot.mavlink_udp import MavlinkUdp
-from autopilot.scenario import FaultEvent, Scenario
+from autopilot.scenario import Scenario
 from autopilot.timing import poll_readable
 from sim_bridge.offline import apply_fault
 from sim_bridge.plant import N_ROTORS, OctorotorPlant
@@ -156,41 +156,6 @@ class SimCounters:
 #: How the plant starts: resting on the ground with the rotors stopped, or hovering with
 #: every rotor at the hover speed (the paper's start, and every scenario's).
 START_CONDITIONS = ("ground", "hover")
-
-
-#: MAV_CMD_INJECT_FAILURE for the motors (SPEC §11): FAILURE_UNIT_SYSTEM_MOTOR, and the
-#: failure types the plant models, as fault kinds of a scenario.
-FAILURE_UNIT_SYSTEM_MOTOR = 101
-FAILURE_TYPES = {0: "restore", 1: "off", 2: "stuck", 5: "slow"}
-
-
-def failure_events(unit: float, ftype: float, instance: float, effectiveness: float,
-                   t: float) -> list[FaultEvent] | None:
-    """The faults a MAV_CMD_INJECT_FAILURE asks for (None: a unit or failure type the plant
-    does not model).  ``instance`` 1..8 is the rotor, 0 every rotor; SLOW leaves the
-    rotor ``effectiveness`` (0..1).  Raises ValueError for a bad instance or value."""
-    if not (math.isfinite(unit) and math.isfinite(ftype)):
-        raise ValueError("unit and failure type must be given")
-    if int(unit) != FAILURE_UNIT_SYSTEM_MOTOR or int(ftype) not in FAILURE_TYPES:
-        return None
-    if not (math.isfinite(instance) and instance == int(instance) and 0 <= instance <= 8):
-        raise ValueError(f"instance {instance:g}: rotors are 1..8 (0: all)")
-    kind = FAILURE_TYPES[int(ftype)]
-    rotors = range(1, 9) if int(instance) == 0 else (int(instance),)
-    if kind == "slow":
-        if not (math.isfinite(effectiveness) and 0.0 <= effectiveness <= 1.0):
-            raise ValueError(f"effectiveness {effectiveness:g} must be within 0..1")
-        return [FaultEvent(t, r, "effectiveness", float(effectiveness)) for r in rotors]
-    if kind == "off":
-        return [FaultEvent(t, r, "effectiveness", 0.0) for r in rotors]
-    return [FaultEvent(t, r, kind) for r in rotors]
-
-
-def describe_faults(faults: list[FaultEvent]) -> str:
-    f = faults[0]
-    what = f"effectiveness {f.effectiveness:g}" if f.kind == "effectiveness" else f.kind
-    rotors = "every rotor" if len(faults) == 8 else f"rotor {f.rotor}"
-    return f"{rotors} {what}"
 
 
 class Simulator:
@@ -325,7 +290,7 @@ class Simulator:
             fault = self.pending_faults.pop(0)
             apply_fault(self.plant, fault)
             self.counters.faults_applied += 1
-            self.say(f"fault t={t:.3f} s: {describe_faults([fault])}")
+            self.say(f"fault t={t:.3f} s: {failures.describe([fault])}")
 
     def stop(self, code: int = 0) -> None:
         self.stopped = True
@@ -460,7 +425,7 @@ class Simulator:
                 result = mavlink.MAV_RESULT_ACCEPTED
         elif msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
             try:
-                faults = failure_events(msg.param1, msg.param2, msg.param3, msg.param4,
+                faults = failures.faults_of(msg.param1, msg.param2, msg.param3, msg.param4,
                                         self.time_usec / US_PER_S)
             except ValueError as exc:
                 self.warn(f"failure injection refused: {exc}")
@@ -472,7 +437,7 @@ class Simulator:
                     for fault in faults:
                         apply_fault(self.plant, fault)
                         self.counters.faults_applied += 1
-                    what = describe_faults(faults)
+                    what = failures.describe(faults)
                     self.say(f"fault by command t={self.time_usec / US_PER_S:.3f} s: {what}")
                     result = mavlink.MAV_RESULT_ACCEPTED
         self.link.send(mavlink.MAVLink_command_ack_message(

@@ -67,7 +67,10 @@ def test_refusals_change_nothing(grounded_vehicle):
     g.set_param("SYS_FAILURE_EN", 0, M.MAV_PARAM_TYPE_INT32)
     assert inject(g, OFF, 3) == [M.MAV_RESULT_DENIED]
     assert any("SYS_FAILURE_EN is 0" in t for t in g.texts())
-    assert "fault by command" not in "\n".join(g.link.autopilot.lines)
+    # nothing reached the simulator: the controller never reports an applied failure
+    g.pump(0.6)
+    assert "failure injected" not in g.link.autopilot.output()
+    assert estimate(g, 3) == 1.0
     # FDI_W* are the vehicle's: read-only unless FDI_MODE is manual
     g.set_param("FDI_W3", 0.5)
     assert read_param(g, "FDI_W3") == 1.0
