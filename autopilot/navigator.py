@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -77,22 +77,23 @@ IN_AIR_ABOVE_M = 0.5           # a takeoff is in the air above this height
 
 @dataclass(frozen=True)
 class NavParams:
-    """The navigation settings (the PX4 parameters of the same meaning in brackets)."""
+    """The navigation settings, from the parameters of the same meaning (their values and
+    defaults live in ``params/mavlink_parameters.yaml``; :func:`nav_params_from`)."""
 
-    cruise_speed: float = 5.0          # MPC_XY_CRUISE, m/s
-    climb_speed: float = 3.0           # MPC_Z_VEL_MAX_UP, m/s
-    descent_speed: float = 1.0         # MPC_Z_VEL_MAX_DN, m/s
-    land_speed: float = 0.7            # MPC_LAND_SPEED, m/s
-    takeoff_speed: float = 1.5         # MPC_TKO_SPEED, m/s
-    accel: float = 1.0                 # MPC_ACC_HOR, m/s^2 (along every segment)
-    takeoff_alt: float = 2.5           # MIS_TAKEOFF_ALT, m above home
-    rtl_alt: float = 30.0              # RTL_RETURN_ALT, m above home
-    acceptance_radius: float = 2.0     # NAV_ACC_RAD, m (horizontal)
-    altitude_radius: float = 0.8       # NAV_MC_ALT_RAD, m
-    disarm_land_s: float = 2.0         # COM_DISARM_LAND, s
-    disarm_preflight_s: float = 10.0   # COM_DISARM_PRFLT, s
-    offboard_loss_s: float = 1.0       # COM_OF_LOSS_T, s
-    offboard_loss_action: int = 0      # COM_OBL_RC_ACT: 0 position, 3 return, 4 land, 5 hold
+    cruise_speed: float               # MPC_XY_CRUISE, m/s
+    climb_speed: float                # MPC_Z_VEL_MAX_UP, m/s
+    descent_speed: float              # MPC_Z_VEL_MAX_DN, m/s
+    land_speed: float                 # MPC_LAND_SPEED, m/s
+    takeoff_speed: float              # MPC_TKO_SPEED, m/s
+    accel: float                      # MPC_ACC_HOR, m/s^2 (along every segment)
+    takeoff_alt: float                # MIS_TAKEOFF_ALT, m above home
+    rtl_alt: float                    # RTL_RETURN_ALT, m above home
+    acceptance_radius: float          # NAV_ACC_RAD, m (horizontal)
+    altitude_radius: float            # NAV_MC_ALT_RAD, m
+    disarm_land_s: float              # COM_DISARM_LAND, s
+    disarm_preflight_s: float         # COM_DISARM_PRFLT, s
+    offboard_loss_s: float            # COM_OF_LOSS_T, s
+    offboard_loss_action: int         # COM_OBL_RC_ACT: 0 position, 3 return, 4 land, 5 hold
 
 
 @dataclass(frozen=True)
@@ -810,7 +811,7 @@ class Navigator:
             self._idle_since = None
 
 
-def nav_params_from(table, base: NavParams = NavParams()) -> NavParams:
+def nav_params_from(table) -> NavParams:
     """The :class:`NavParams` from a parameter table (``table.get(name)``)."""
     names = {"cruise_speed": "MPC_XY_CRUISE", "climb_speed": "MPC_Z_VEL_MAX_UP",
              "descent_speed": "MPC_Z_VEL_MAX_DN", "land_speed": "MPC_LAND_SPEED",
@@ -819,5 +820,4 @@ def nav_params_from(table, base: NavParams = NavParams()) -> NavParams:
              "acceptance_radius": "NAV_ACC_RAD", "altitude_radius": "NAV_MC_ALT_RAD",
              "disarm_land_s": "COM_DISARM_LAND", "disarm_preflight_s": "COM_DISARM_PRFLT",
              "offboard_loss_s": "COM_OF_LOSS_T", "offboard_loss_action": "COM_OBL_RC_ACT"}
-    values = {field: table.get(name) for field, name in names.items() if name in table}
-    return replace(base, **values)
+    return NavParams(**{field: table.get(name) for field, name in names.items()})

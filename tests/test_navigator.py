@@ -2,6 +2,7 @@
 in process on the realistic plant (ground, motor lag, rotor-speed noise), no network."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,13 +16,16 @@ from autopilot.navigator import (
     IN_AIR,
     ON_GROUND,
     Navigator,
-    NavParams,
     OffboardSetpoint,
     Segment,
     leg_speed,
+    nav_params_from,
 )
+from autopilot.parameters import ParameterTable
 from sim_bridge.plant import OctorotorPlant
 
+#: the navigation parameters at their defaults (params/mavlink_parameters.yaml)
+DEFAULT_NAV = nav_params_from(ParameterTable(load_params(), load_sitl()))
 M_FRAME_REL = 6          # MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 WAYPOINT, TAKEOFF, LAND, RTL, LOITER_TIME, CHANGE_SPEED = 16, 22, 21, 20, 19, 178
 
@@ -61,7 +65,7 @@ def test_braking_from_speed_stops_at_the_stopping_distance():
 
 
 def test_leg_speed_respects_the_horizontal_and_vertical_limits():
-    p = NavParams(cruise_speed=5.0, climb_speed=3.0, descent_speed=1.0)
+    p = replace(DEFAULT_NAV, cruise_speed=5.0, climb_speed=3.0, descent_speed=1.0)
     assert leg_speed((1, 0, 0), p) == pytest.approx(5.0)
     assert leg_speed((0, 0, -1), p) == pytest.approx(3.0)
     assert leg_speed((0, 0, 1), p) == pytest.approx(1.0)
@@ -83,7 +87,7 @@ class Flight:
         self.plant = OctorotorPlant(self.params.plant_vehicle, self.params.plant, seed=3,
                                     initial_rotor_speed=0.0 if start_on_ground else None)
         self.core = FlightCore(self.params.vehicle, self.params.controller)
-        self.nav = Navigator(NavParams(**nav), self.origin)
+        self.nav = Navigator(replace(DEFAULT_NAV, **nav), self.origin)
         self.t = 0.0
         self.armed = False
         self.idle = True
