@@ -176,6 +176,7 @@ def ftp_nak(msg):
 class SimLinkCounters:
     states: int = 0            # states accepted (newest by time_usec)
     dropped_stale: int = 0     # states not newer than the one in hand
+    simulator_restarts: int = 0  # states from far before the one in hand: a new simulator
     superseded: int = 0        # datagrams skipped because a newer one came in the same cycle
     invalid: int = 0           # frames from the simulator that made no usable state
     foreign: int = 0           # frames from another system or component
@@ -213,6 +214,7 @@ class FlightController:
                  param_file: str | Path | None = None, tlog_dir: str | Path | None = None,
                  parameters: ParameterTable | None = None, out=print):
         self.sitl = sitl
+        self._restart_backstep_usec = int(sitl.link_timeout_s * 1e6)
         self.scenario = scenario
         self.reference = scenario.reference if scenario else None
         self.duration_s = duration_s if duration_s is not None else (
@@ -319,6 +321,10 @@ class FlightController:
 
     # --------------------------------------------------------- simulator link
     def _accept(self, sample: hil.StateSample) -> bool:
+        if self.sample is not None and sample.time_usec < self.sample.time_usec and (
+                not self.link_ok
+                or sample.time_usec < self.sample.time_usec - self._restart_backstep_usec):
+            self._simulator_restarted(sample)
         if self.sample is not None and sample.time_usec <= self.sample.time_usec:
             if sample.time_usec == self.sample.time_usec and self.lockstep:
                 return True        # a resend: answered again below
@@ -327,6 +333,21 @@ class FlightController:
         self.sample = sample
         self.counters.states += 1
         return True
+
+    def _simulator_restarted(self, sample: hil.StateSample) -> None:
+        """A state from before the one in hand after the link was lost, or from further
+        back than any reordering reaches (``link_timeout_s``): the simulator was started
+        again.  A flying vehicle is disarmed at once (its state has jumped); the vehicle
+        is set back to the start, as after a reboot, and may be armed again (a scenario
+        that was aborted stays aborted)."""
+        self.counters.simulator_restarts += 1
+        if self.armed:
+            self.aborted = self.aborted or "the simulator restarted under a flying vehicle"
+            self.say("simulator restarted during the flight", mavlink.MAV_SEVERITY_CRITICAL)
+            self.disarm("the simulator restarted")
+        aborted = self.aborted if self.scenario is not None else None
+        self.reset_vehicle("simulator restarted: the vehicle is back at its start")
+        self.aborted = aborted
 
     def _state_from(self, data: bytes) -> hil.StateSample | None:
         frames, msgs = self.sim.parse_datagram_fast(data, SIM_LINK_CODECS)
@@ -399,10 +420,10 @@ class FlightController:
             self.link_ok = False
             self.counters.link_losses += 1
             if self.armed:
-                self.armed = False
                 self.aborted = f"simulator link lost for {silent:.2f} s"
                 self.say(f"simulator link lost: no state for {timeout:.2f} s; disarmed",
                          mavlink.MAV_SEVERITY_CRITICAL)
+                self.disarm("")
             else:
                 self.say(f"simulator link lost: no state for {timeout:.2f} s",
                          mavlink.MAV_SEVERITY_WARNING)
@@ -841,7 +862,7 @@ class FlightController:
             "deadline": time.monotonic() + self.sitl.link_timeout_s})
         return mavlink.MAV_RESULT_IN_PROGRESS
 
-    def reset_vehicle(self) -> None:
+    def reset_vehicle(self, text: str = "rebooted: the simulation is back at its start") -> None:
         self.sample = None
         self._prev_meas_usec = self._battery_usec = self._answered_usec = None
         self._last_controls = None
@@ -854,7 +875,7 @@ class FlightController:
         self.battery_state = self.battery.reset()
         self.battery_monitor.reset()
         self.aborted = None
-        self.say("rebooted: the simulation is back at its start")
+        self.say(text)
 
     def _check_sim_jobs(self) -> None:
         now = time.monotonic()

@@ -13,7 +13,10 @@ Link
     system ``sim_link.system_id``, component ``sim_link.component_id``.  The
     controller's address is learned from the first valid ``HIL_ACTUATOR_CONTROLS``
     of system ``vehicle.system_id``, component ``vehicle.component_id``; from then
-    on only that address is listened to.  Frames of other types, systems,
+    on only that address is listened to, until it has sent no valid controls for
+    ``sitl.motor_timeout_s``: then the next valid controls from another address are
+    a new controller's (a controller started again binds another port; counted in
+    ``reconnects``).  Frames of other types, systems,
     components or addresses are counted (``foreign``) and ignored; bytes that are
     not MAVLink are counted by the link (``link.garbage``); controls with unusable
     values (non-finite, outside 0..1) are counted (``invalid``); controls whose
@@ -151,6 +154,7 @@ class SimCounters:
     heartbeats_sent: int = 0
     receive_errors: int = 0     # socket errors on receive (not the datagram's fault)
     faults_applied: int = 0
+    reconnects: int = 0         # a new controller taken after the old one fell silent
 
 
 #: How the plant starts: resting on the ground with the rotors stopped, or hovering with
@@ -228,6 +232,7 @@ class Simulator:
         self.next_heartbeat_ns: int | None = None
         self.command: hil.ActuatorCommand | None = None     # real time: newest received
         self.last_command_ns: int | None = None
+        self.controller_heard_ns: int | None = None   # the last valid controls from it
         self.timed_out = False
         self.next_state_index = 1            # real time: next state at index * state period
         self.base_ns: int | None = None      # real time: deadline origin
@@ -376,7 +381,8 @@ class Simulator:
         if msgid != mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS \
                 or src_system != sitl.system_id \
                 or src_component != sitl.component_id \
-                or (self.controller is not None and addr != self.controller):
+                or (self.controller is not None and addr != self.controller
+                    and not self._controller_silent(now_ns)):
             c.foreign += 1
             return
         try:
@@ -391,6 +397,11 @@ class Simulator:
             return
         if self.controller is None:
             self.connect(addr, now_ns)
+        elif addr != self.controller:            # the old one fell silent: a new controller
+            self.counters.reconnects += 1
+            self.command = None
+            self.connect(addr, now_ns)
+        self.controller_heard_ns = now_ns
         if cmd.lockstep != self.lockstep:
             c.mode_mismatch += 1
             if not self._mismatch_warned:
@@ -443,6 +454,13 @@ class Simulator:
         self.link.send(mavlink.MAVLink_command_ack_message(
             msg.command, result, 0, int(self.time_usec // 1000) & 0x7FFFFFFF,
             self.sitl.system_id, self.sitl.component_id))
+
+    def _controller_silent(self, now_ns: int) -> bool:
+        """True when the connected controller has sent no actuator command for the motor
+        timeout: controls from another address are then taken as a new controller's (a
+        controller started again binds another port)."""
+        return self.controller_heard_ns is None or \
+            now_ns - self.controller_heard_ns >= self.motor_timeout_ns
 
     def connect(self, addr: tuple, now_ns: int) -> None:
         self.controller = addr
