@@ -5,8 +5,10 @@ Real time (default): one loop at ``controller.rate_hz`` on absolute deadlines of
 monotonic clock (sleep, then spin the last ``realtime.spin_s``).  Each cycle drains
 what has arrived without blocking, keeps the newest simulator state by its
 ``time_usec`` (older or repeated states are dropped and counted; datagrams
-superseded by a newer one are not even parsed), runs the core, sends
-``HIL_ACTUATOR_CONTROLS`` and serves the GCS links.  It measures itself: the
+superseded by a newer one are not even parsed; datagrams from another address than
+the simulator's are counted and dropped), runs the core, sends
+``HIL_ACTUATOR_CONTROLS`` and serves the GCS links, their input within a budget of the
+period (``GCS_INPUT_SHARE``; the rest waits in the socket).  It measures itself: the
 period error (wake time minus deadline), the compute time of a cycle and missed
 periods.
 
@@ -87,6 +89,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 import traceback
@@ -96,7 +99,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import command_params, failures, hil, modes, telemetry
+from autopilot import command_params, failures, hil, modes, signing, telemetry
 from autopilot.battery import BatteryMonitor, BatteryPack
 from autopilot.config import ConfigError, Params, SitlParams
 from autopilot.control.allocation import AUTHORITY_CODES
@@ -109,7 +112,7 @@ from autopilot.mission import MissionServer
 from autopilot.navigator import ON_GROUND, Navigator, nav_params_from
 from autopilot.parameters import ParameterTable, decode_value
 from autopilot.scenario import Reference, Scenario
-from autopilot.timing import DeadlineScheduler, Histogram, poll_readable
+from autopilot.timing import DeadlineScheduler, Histogram, TokenBucket, poll_readable
 
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming or disarming (MAVLink)
 FORCE_ARM_DISARM = 21196
@@ -120,6 +123,23 @@ FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0
 
 # PARAM_VALUE messages sent per cycle and link while answering PARAM_REQUEST_LIST
 PARAM_BATCH = 20
+#: The share of a control period the GCS input of a cycle may take, all links together
+#: (each link its part in turn; time a link leaves unused goes to the next): reading,
+#: parsing and serving stop when it is spent, and what has not been read waits in the
+#: socket's buffer (pymavlink parses a frame in 10-20 us, so a flood would otherwise eat
+#: the period).  Messages of a datagram left unserved when it runs out are dropped and
+#: counted (``gcs_input.dropped_messages``).
+GCS_INPUT_SHARE = 0.3
+#: ... and it ends this long before the next deadline at the latest (the telemetry and
+#: the scheduler's spin come after it), but never leaves less than a tenth of the share.
+GCS_INPUT_RESERVE_S = 0.001
+#: A GCS datagram longer than this is not parsed (counted as ``oversized``): MAVLink
+#: frames are at most 280 bytes and ground stations send one or a few per datagram.
+GCS_MAX_DATAGRAM = 2048
+#: Answers to GCS input below CRITICAL (stdout line + STATUSTEXT) at most this often on
+#: average, and this many at once (:meth:`FlightController.say`).
+SAY_RATE_HZ = 20.0
+SAY_BURST = 40
 
 _MISSION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_MISSION_COUNT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
@@ -150,6 +170,29 @@ def _first_msgid(data: bytes) -> int | None:
     if len(data) >= 10 and data[0] == 0xFD:
         return int.from_bytes(data[7:10], "little")
     return None
+
+
+def _state_time_usec(data: bytes, src: tuple[int, int]) -> int | None:
+    """The ``time_usec`` of a state datagram from ``src`` (system, component), read from
+    its first frame without decoding or checking it: a state datagram leads with
+    HIL_STATE_QUATERNION, whose first payload field is ``time_usec`` (MAVLink 2 trims
+    trailing zero bytes).  None for any other datagram."""
+    if len(data) >= 10 and data[0] == 0xFD and data[5] == src[0] and data[6] == src[1] \
+            and int.from_bytes(data[7:10], "little") == \
+            mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+        return int.from_bytes(data[10:10 + min(8, data[1])], "little")
+    return None
+
+
+def _source_address(endpoint: tuple[str, int]) -> tuple[str, int] | None:
+    """The (IP, port) that datagrams from ``endpoint`` come from (``localhost``
+    resolved); None when that cannot be known (an unspecified or unresolvable host)."""
+    host, port = endpoint
+    try:
+        ip = socket.gethostbyname(host)
+    except OSError:
+        return None
+    return None if ip == "0.0.0.0" else (ip, port)
 _PARAM_MESSAGES = (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
                    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ, mavlink.MAVLINK_MSG_ID_PARAM_SET)
 
@@ -180,6 +223,7 @@ class SimLinkCounters:
     superseded: int = 0        # datagrams skipped because a newer one came in the same cycle
     invalid: int = 0           # frames from the simulator that made no usable state
     foreign: int = 0           # frames from another system or component
+    other_address: int = 0     # datagrams from another address than the simulator's
     duplicates_answered: int = 0
     link_losses: int = 0
 
@@ -212,7 +256,9 @@ class FlightController:
                  log_path: str | None = None, stats_path: str | None = None,
                  duration_s: float | None = None, sim_local_port: int = 0,
                  param_file: str | Path | None = None, tlog_dir: str | Path | None = None,
-                 parameters: ParameterTable | None = None, out=print):
+                 parameters: ParameterTable | None = None, out=print,
+                 signing_key_file: str | Path | None = None,
+                 signing_trusted_port: int | None = None, signing_strict: bool = False):
         self.sitl = sitl
         self._restart_backstep_usec = int(sitl.link_timeout_s * 1e6)
         self.scenario = scenario
@@ -232,6 +278,7 @@ class FlightController:
             (link.local_port, link.remote.host, link.remote.port) for link in sitl.gcs_links]
         self.gcs = [MavlinkUdp((bind, local), (host, port), sitl.system_id, sitl.component_id,
                                name=f"gcs:{local}") for local, host, port in ports]
+        self._setup_signing(signing_key_file, signing_trusted_port, signing_strict)
         if self.param_file is not None:
             self._load_parameters()
         params = dataclasses.replace(params, controller=self.parameters.apply_pending())
@@ -247,6 +294,7 @@ class FlightController:
         self._last_warning: dict = {}
         sim = sim_endpoint or (sitl.sim.host, sitl.sim.port)
         self.sim_address = sim
+        self._sim_peer = _source_address(sim)
         self.sim = MavlinkUdp((bind, sim_local_port), sim, sitl.system_id, sitl.component_id,
                               name="sim")
         self.sim_src = (sitl.sim_system_id, sitl.sim_component_id)
@@ -291,7 +339,14 @@ class FlightController:
         self.gcs_commands = 0
         self.counters_offboard_refused = 0
         self.handler_errors = 0
+        self.gcs_input = {"budget_spent": 0, "dropped_messages": 0}
+        self._gcs_budget_ns = int(self.period_s * GCS_INPUT_SHARE * 1e9)
+        self._gcs_reserve_ns = int(GCS_INPUT_RESERVE_S * 1e9)
+        self._gcs_clock = time.monotonic_ns          # the budget's clock (tests replace it)
         self._handler_failures: set = set()
+        self._say_limit = TokenBucket(SAY_RATE_HZ, SAY_BURST)
+        self._answering_input = False            # serving a GCS message (say() limits)
+        self._said_held = 0
         self._sim_jobs: list[dict] = []   # commands forwarded to the simulator, unconfirmed
         self._injected_at: dict = {}   # rotor -> (simulation time (us) of its fault, the
         #                                health level the FDI should find)
@@ -306,7 +361,21 @@ class FlightController:
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO,
             status: str | None = None) -> None:
         """A line on stdout and a STATUSTEXT on every GCS link (``status``: a shorter text
-        for the STATUSTEXT, which holds 50 characters)."""
+        for the STATUSTEXT, which holds 50 characters).
+
+        The answers to ground-station input below CRITICAL go out at most
+        ``SAY_RATE_HZ`` a second (``SAY_BURST`` at once): a flood of refused input
+        cannot flood the ground stations or the terminal (a full pipe would block the
+        loop).  What is held back is counted, and said with the next message that goes
+        out.  The vehicle's own news (arming, faults, failsafes) is never held back."""
+        if self._answering_input and severity > mavlink.MAV_SEVERITY_CRITICAL and \
+                not self._say_limit.allow(time.monotonic()):
+            self._said_held += 1
+            return
+        if self._said_held:
+            held, self._said_held = self._said_held, 0
+            self.out(f"octo-autopilot: ({held} messages held back)", flush=True)
+            self.statustext(f"({held} messages held back)", mavlink.MAV_SEVERITY_NOTICE)
         self.out(f"octo-autopilot: {text}", flush=True)
         self.statustext(status or text, severity)
 
@@ -370,13 +439,25 @@ class FlightController:
     def poll_simulator(self) -> bool:
         """Drain the simulator link; True if a newer (or, in lockstep, repeated) state came.
 
-        Lockstep parses every datagram in order.  Real time parses only the newest one:
-        the ones it supersedes are accounted for from their frame headers (sequence gaps,
-        senders, whole frames) but not decoded; if the newest is not a usable state, this
-        cycle has no new state (the next one brings a fresher one)."""
+        Lockstep parses every datagram in order.  Real time parses only the newest state by
+        its time stamp (read from the frame, :func:`_state_time_usec`: a link that reorders
+        can deliver an older state last), else the last datagram: the ones it supersedes
+        are accounted for from their frame headers (sequence gaps, senders, whole frames)
+        but not decoded; if the one chosen is not a usable state, this cycle has no new
+        state (the next one brings a fresher one)."""
         datagrams = self.sim.receive_datagrams()
         if not datagrams:
             return False
+        peer = self._sim_peer
+        if peer is not None and any(addr != peer for _, addr in datagrams):
+            # only the simulator's address speaks for it: a datagram from anywhere else is
+            # counted and neither read nor chosen (else a flood of them would take the
+            # place of the newest state, cycle after cycle)
+            ours = [(d, a) for d, a in datagrams if a == peer]
+            self.counters.other_address += len(datagrams) - len(ours)
+            datagrams = ours
+            if not datagrams:
+                return False
         if any(_first_msgid(d) == mavlink.MAVLINK_MSG_ID_COMMAND_ACK for d, _ in datagrams):
             kept = []
             for data, addr in datagrams:
@@ -390,20 +471,32 @@ class FlightController:
             datagrams = kept
             if not datagrams:
                 return False
+        def skip(superseded: bytes) -> None:
+            self.counters.superseded += 1
+            self.counters.foreign += sum(
+                src != self.sim_src for src in self.sim.account_unparsed(superseded))
+
+        skipped_after = []
         if self.lockstep:
             chosen = datagrams
         else:
-            for older, _ in datagrams[:-1]:
-                self.counters.superseded += 1
-                self.counters.foreign += sum(
-                    src != self.sim_src for src in self.sim.account_unparsed(older))
-            chosen = datagrams[-1:]
+            newest = len(datagrams) - 1
+            if len(datagrams) > 1:
+                times = [_state_time_usec(data, self.sim_src) for data, _ in datagrams]
+                newest = max((i for i, t in enumerate(times) if t is not None),
+                             key=lambda i: (times[i], i), default=newest)
+            for older, _ in datagrams[:newest]:
+                skip(older)
+            skipped_after = datagrams[newest + 1:]
+            chosen = [datagrams[newest]]
         got = alive = False
         for data, _ in chosen:
             sample = self._state_from(data)
             if sample is not None:
                 alive = True          # a repeated state still shows the link is up
                 got = self._accept(sample) or got
+        for later, _ in skipped_after:          # accounted in arrival order (sequence)
+            skip(later)
         if alive:
             self._last_state_wall = time.monotonic()
             if not self.link_ok:
@@ -427,6 +520,93 @@ class FlightController:
             else:
                 self.say(f"simulator link lost: no state for {timeout:.2f} s",
                          mavlink.MAV_SEVERITY_WARNING)
+
+    # --------------------------------------------------------------- signing
+    def _setup_signing(self, key_file, trusted_port, strict: bool) -> None:
+        """MAVLink 2 signing on the GCS links (:mod:`autopilot.signing`): with a key,
+        what changes the vehicle is acted on only when signed with it and fresh, and
+        every frame sent is signed.  A SETUP_SIGNING is taken only on the link whose
+        local port is ``trusted_port`` (signed or not: it is the channel a key is set
+        up over); it sets the key (saved to ``key_file``), or with an all-zero key and
+        time stamp turns signing off.  A key file that is named but unusable is an
+        error (the vehicle does not start unsigned by mistake), except a missing one
+        when a trusted link is set (the key is to come over it)."""
+        self.signing_key_file = Path(key_file) if key_file else None
+        self.signing_trusted_port = trusted_port
+        self.signing_strict = strict
+        self.signature_check: signing.SignatureCheck | None = None
+        if trusted_port is not None and trusted_port not in [link.local[1] for link in self.gcs]:
+            raise ConfigError("--signing-trusted-port", str(trusted_port),
+                              "no GCS link has this local port")
+        if self.signing_key_file is None:
+            return
+        if not self.signing_key_file.exists() and trusted_port is not None:
+            self.out(f"octo-autopilot: no signing key yet ({self.signing_key_file}): "
+                     f"waiting for SETUP_SIGNING on the link of port {trusted_port}",
+                     file=sys.stderr, flush=True)
+            return
+        try:
+            key = signing.load_key_file(self.signing_key_file)
+        except signing.KeyFileError as err:
+            raise ConfigError("--signing-key", "", str(err)) from None
+        self._use_signing_key(key, signing.timestamp_at(time.time()))
+
+    def _use_signing_key(self, key: bytes | None, timestamp: int) -> None:
+        """Sign with ``key`` from now on (None: signing off)."""
+        if key is None:
+            self.signature_check = None
+        else:
+            self.signature_check = signing.SignatureCheck(key, timestamp)
+        for link_id, link in enumerate(self.gcs):
+            link.set_signing(key, timestamp, link_id)
+
+    def _signing_tick(self) -> None:
+        """Once a second: the signing time stamps follow the clock (they only move on)."""
+        if self.signature_check is not None:
+            now = signing.timestamp_at(time.time())
+            self.signature_check.advance(now)
+            for link in self.gcs:
+                link.advance_signing(now)
+
+    def _signed_and_fresh(self, msg, warn: bool = True) -> bool:
+        """With signing on, whether ``msg`` may act: signed with the key and not replayed,
+        or not needing a signature.  A refusal is counted and, at most once a second
+        per kind, reported."""
+        check = self.signature_check
+        if check is None or not signing.needs_signature(msg, self.signing_strict):
+            return True
+        verdict = check.check(msg.get_msgbuf())
+        if verdict == signing.ACCEPTED:
+            return True
+        if warn:
+            self._warn_limited(f"signing:{verdict}",
+                               f"{verdict} {msg.get_type()} dropped "
+                               f"({check.counters.rejected} so far)")
+        return False
+
+    def _setup_signing_message(self, link: MavlinkUdp, msg) -> None:
+        if msg.target_system != self.sitl.system_id or \
+                msg.target_component not in (0, self.sitl.component_id):
+            return
+        if link.local[1] != self.signing_trusted_port:
+            self._warn_limited("signing:setup", "SETUP_SIGNING refused: not a trusted link")
+            return
+        key = bytes(msg.secret_key)
+        if not any(key) and msg.initial_timestamp == 0:
+            self._use_signing_key(None, 0)
+            if self.signing_key_file is not None and self.signing_key_file.exists():
+                self.signing_key_file.unlink()
+            self.say("signing turned off by SETUP_SIGNING", mavlink.MAV_SEVERITY_WARNING)
+            return
+        timestamp = max(int(msg.initial_timestamp), signing.timestamp_at(time.time()))
+        if self.signing_key_file is not None:
+            try:
+                signing.save_key_file(self.signing_key_file, key)
+            except OSError as exc:
+                self.say(f"signing key not saved: {exc.strerror or exc}",
+                         mavlink.MAV_SEVERITY_ERROR)
+        self._use_signing_key(key, timestamp)
+        self.say(f"signing key set over the link of port {link.local[1]}")
 
     # ---------------------------------------------------------------- arming
     def arming_refusal(self) -> str | None:
@@ -529,9 +709,10 @@ class FlightController:
 
     # ----------------------------------------------------------------- control
     def vehicle_time(self) -> float:
-        if self.lockstep:
-            return (self.sample.time_usec - self._arm_usec) * 1e-6
-        return self.armed_cycles * self.period_s
+        """Simulation time since arming (s), the clock the plant and its disturbances run
+        on: a scenario's schedule follows it, so that a period the loop missed (a stall)
+        does not shift the schedule against the plant."""
+        return (self.sample.time_usec - self._arm_usec) * 1e-6
 
     def nav_time(self) -> float:
         """The navigator's clock: simulation time in lockstep, else the controller's
@@ -662,13 +843,32 @@ class FlightController:
 
     # --------------------------------------------------------------- GCS side
     def serve_gcs(self) -> None:
-        for link in self.gcs:
-            for msgs, _ in link.receive():
-                for msg in msgs:
+        """Serve the GCS links' input within the cycle's budget (``GCS_INPUT_SHARE``,
+        ``GCS_INPUT_RESERVE_S``), then the transfers in progress."""
+        clock = self._gcs_clock
+        start = now = clock()
+        end = start + self._gcs_budget_ns
+        if not self.lockstep and self.scheduler.next_ns is not None:
+            end = max(min(end, self.scheduler.next_ns - self._gcs_reserve_ns),
+                      start + self._gcs_budget_ns // 10)
+        share = (end - start) // max(1, len(self.gcs))
+        for i, link in enumerate(self.gcs):
+            until = start + (i + 1) * share
+            for msgs, _ in link.receive_until(until, GCS_MAX_DATAGRAM, clock=clock):
+                for k, msg in enumerate(msgs):
+                    if k and clock() >= until:
+                        self.gcs_input["dropped_messages"] += len(msgs) - k
+                        break
+                    self._answering_input = True
                     try:
                         self._gcs_message(link, msg)
                     except Exception:         # a fault of ours must not stop the loop
                         self._handler_failed(msg)
+                    finally:
+                        self._answering_input = False
+            now = clock()
+        if now >= end:
+            self.gcs_input["budget_spent"] += 1
         if self._param_streams:
             self._stream_parameters()
         if self.missions.busy and self._mission_link is not None:
@@ -695,8 +895,17 @@ class FlightController:
 
     def _gcs_message(self, link: MavlinkUdp, msg) -> None:
         mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_SETUP_SIGNING:
+            self._setup_signing_message(link, msg)
+            return
+        if not self._signed_and_fresh(msg):
+            return
         if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            if msg.type == mavlink.MAV_TYPE_GCS:
+            # with signing on, only a signed GCS heartbeat keeps the GCS link alive
+            if msg.type == mavlink.MAV_TYPE_GCS and (
+                    self.signature_check is None or
+                    self.signature_check.check(msg.get_msgbuf(), count=False)
+                    == signing.ACCEPTED):
                 self._gcs_heartbeat = time.monotonic()
                 if self._gcs_lost:
                     self._gcs_lost = False
@@ -1276,6 +1485,7 @@ class FlightController:
 
     def _stream_message(self, name: str, snap: telemetry.VehicleSnapshot):
         if name == "HEARTBEAT":
+            self._signing_tick()
             return self._heartbeat()
         if name == "MISSION_CURRENT":
             return self._mission_current()
@@ -1378,6 +1588,12 @@ class FlightController:
             self.send_controls((0.0,) * 8, False)
         self.serve_gcs()
         self.send_telemetry()
+        self._tick_logs()
+
+    def _tick_logs(self) -> None:
+        for writer in (self.log, self.tlog):
+            if writer is not None:
+                writer.tick()
 
     def run_realtime(self) -> None:
         sched = self.scheduler
@@ -1414,6 +1630,7 @@ class FlightController:
             self.compute.add((time.monotonic_ns() - t0) * 1e-3)
         self.serve_gcs()
         self.send_telemetry()
+        self._tick_logs()
 
     def run_lockstep(self) -> None:
         """Serve states as they come.  While the simulator answers within
@@ -1476,6 +1693,9 @@ class FlightController:
             "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
             "gcs_commands": self.gcs_commands,
             "handler_errors": self.handler_errors,
+            "gcs_input": dict(self.gcs_input),
+            "signing": (self.signature_check.counters.as_dict()
+                        if self.signature_check is not None else None),
             "param_sets": dict(self.param_sets),
             "log_rows_dropped": self.log.dropped_rows if self.log is not None else 0,
             "finished": self.finished,

@@ -1,8 +1,9 @@
 """Flight logs written beside the loop, never blocking it.
 
 :class:`BackgroundWriter` collects what the loop produces and hands it over in chunks
-(about once a second at the latest) to a thread that does nothing but write and
-flush, so that a killed process loses at most the last chunk.  If the disk falls
+every ``HAND_OVER_S`` (also when the loop goes quiet: :meth:`BackgroundWriter.tick`) to
+a thread that does nothing but write and flush, so that a killed process loses at most
+the last half second or so.  If the disk falls
 behind by more than ``max_chunks`` chunks, chunks are dropped and counted rather than
 stalling the loop.
 
@@ -52,6 +53,12 @@ class BackgroundWriter:
     def _add(self, part, size: int = 1) -> None:
         self._parts.append(part)
         if time.monotonic() - self._handed >= HAND_OVER_S:
+            self._hand_over()
+
+    def tick(self) -> None:
+        """Hand over what is waiting if it is due (called by a loop that may go quiet, so
+        that rows written before a pause reach the disk too)."""
+        if self._parts and time.monotonic() - self._handed >= HAND_OVER_S:
             self._hand_over()
 
     def _hand_over(self) -> None:

@@ -2,14 +2,17 @@
 
 Each datagram is parsed on its own (a truncated frame cannot spill into the
 next); bytes that are not valid MAVLink are counted as garbage and dropped;
-sequence gaps per sender are counted as lost.  Used by the flight controller
-for its simulator and GCS links and by the simulator for its link.
+sequence gaps per sender are counted as lost; a frame that arrives after a later
+one fills its gap again (``late_by_sequence``: it was reordered, not lost) and one
+seen before is counted as a duplicate.  Used by the flight controller for its
+simulator and GCS links and by the simulator for its link.
 """
 
 from __future__ import annotations
 
 import errno
 import socket
+import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -17,6 +20,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.mavlink_codec import Mavlink2Writer, split_frames
 
 MAX_DATAGRAM = 65535
+#: Sequence numbers remembered per sender, behind the newest, to tell a late frame
+#: (reordered: its gap was counted as lost) from a duplicate.
+SEQUENCE_WINDOW = 128
+_WINDOW_MASK = (1 << SEQUENCE_WINDOW) - 1
 
 
 @dataclass
@@ -25,13 +32,19 @@ class LinkCounters:
     messages: int = 0
     garbage: int = 0            # datagrams (or parts) that were not valid MAVLink
     lost: int = 0               # sequence-number gaps, summed over senders
+    late: int = 0               # frames that came after a later one (taken off ``lost``)
+    duplicates: int = 0         # frames whose sequence number was seen just before
     send_errors: int = 0
+    oversized: int = 0          # datagrams longer than a receiver's limit, not parsed
     _last_seq: dict = field(default_factory=dict)
+    _seen: dict = field(default_factory=dict)     # sender -> bit i: seq (last - i) came
+    _counted: dict = field(default_factory=dict)  # ... bit i: it came or was counted lost
 
     def as_dict(self) -> dict:
         return {"datagrams": self.datagrams, "messages": self.messages,
                 "garbage": self.garbage, "lost_by_sequence": self.lost,
-                "send_errors": self.send_errors}
+                "late_by_sequence": self.late, "duplicates_by_sequence": self.duplicates,
+                "send_errors": self.send_errors, "oversized": self.oversized}
 
 
 class MavlinkUdp:
@@ -91,15 +104,30 @@ class MavlinkUdp:
         return good, bad
 
     def _count_sequence(self, key, seq) -> None:
+        """Count the frames missing before ``seq`` as lost; a frame behind the newest
+        is late (its gap was counted: taken back) or a duplicate."""
         c = self.counters
         last = c._last_seq.get(key)
         if last is not None:
             gap = (seq - last - 1) % 256
-            if gap < 128:              # a larger "gap" is a duplicate or reordering
+            if gap < 128:              # ahead: the gap is lost (so far)
                 c.lost += gap
                 c._last_seq[key] = seq
+                c._seen[key] = ((c._seen[key] << (gap + 1)) | 1) & _WINDOW_MASK
+                c._counted[key] = ((c._counted[key] << (gap + 1)) | ((2 << gap) - 1)) \
+                    & _WINDOW_MASK
+            else:                      # behind the newest (or equal): late or repeated
+                bit = 1 << ((last - seq) % 256)
+                if c._seen[key] & bit:
+                    c.duplicates += 1
+                elif c._counted[key] & bit:
+                    c._seen[key] |= bit
+                    c.late += 1
+                    c.lost -= 1
+                # else: from before the first frame heard from this sender: not counted
         else:
             c._last_seq[key] = seq
+            c._seen[key] = c._counted[key] = 1
 
     def parse_datagram_fast(self, data: bytes, codecs: dict) -> tuple[list, list]:
         """Like :meth:`parse_datagram`, but the frames of ``codecs`` are decoded by the lean
@@ -146,6 +174,37 @@ class MavlinkUdp:
                 out.append((msgs, addr))
         return out
 
+    def receive_until(self, deadline_ns: int, max_bytes: int | None = None,
+                      max_datagrams: int = 256, clock=time.monotonic_ns):
+        """Like :meth:`receive`, but lazily and on a time budget: yields (messages, sender
+        address) one datagram at a time, and reads the next datagram only while
+        ``clock()`` is before ``deadline_ns`` (and fewer than ``max_datagrams`` were read).
+        What is not read stays in the socket's buffer for the next call (the kernel drops
+        what overflows it).  A datagram longer than ``max_bytes`` is counted
+        (``oversized``) and not parsed: parsing 64 kB of junk costs pymavlink 13 ms."""
+        for _ in range(max_datagrams):
+            if clock() >= deadline_ns:
+                return
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:    # e.g. ICMP port unreachable reported on Linux
+                if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
+                    continue
+                raise
+            self.counters.datagrams += 1
+            if self.tap is not None:
+                self.tap(data)
+            if max_bytes is not None and len(data) > max_bytes:
+                self.counters.oversized += 1
+                continue
+            msgs = self.parse_datagram(data)
+            if msgs:
+                if self.follow_sender:
+                    self.remote = addr
+                yield msgs, addr
+
     def account_unparsed(self, data: bytes) -> list[tuple[int, int]]:
         """Bookkeeping for a datagram skipped unparsed (superseded by a newer one): walks the
         MAVLink 2 frame headers without checking CRCs, counts sequence gaps, counts it as
@@ -167,6 +226,20 @@ class MavlinkUdp:
         return self.sock.fileno()
 
     # ------------------------------------------------------------------- send
+    def set_signing(self, key: bytes | None, timestamp: int, link_id: int) -> None:
+        """Sign every frame sent through :meth:`pack` with ``key`` (None: stop signing),
+        time stamps from ``timestamp`` on (10 us units since 2015), as link ``link_id``."""
+        sig = self._out.signing
+        sig.secret_key = key
+        sig.sign_outgoing = key is not None
+        sig.link_id = link_id & 0xFF
+        sig.timestamp = max(sig.timestamp, int(timestamp)) if key is not None else 0
+
+    def advance_signing(self, timestamp: int) -> None:
+        """Move the outgoing signing time stamp up to ``timestamp`` (never back)."""
+        sig = self._out.signing
+        sig.timestamp = max(sig.timestamp, int(timestamp))
+
     def pack(self, msg) -> bytes:
         self._out.seq = self.writer.seq
         data = msg.pack(self._out)

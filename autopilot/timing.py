@@ -102,3 +102,28 @@ def poll_readable(fds, spin_s: float, block_s: float, clock_ns=time.monotonic_ns
         return select.select(fds, [], [], block_s)[0]
     except InterruptedError:
         return []
+
+
+class TokenBucket:
+    """At most ``rate`` events a second on average, ``burst`` at once: :meth:`allow` says
+    whether an event at ``now`` (seconds, any monotonic clock) may happen, and counts
+    the ones refused in ``refused``."""
+
+    def __init__(self, rate: float, burst: float):
+        if not (rate > 0.0 and burst >= 1.0):
+            raise ValueError(f"need rate > 0 and burst >= 1, got {rate}, {burst}")
+        self.rate = float(rate)
+        self.burst = float(burst)
+        self._tokens = float(burst)
+        self._t: float | None = None
+        self.refused = 0
+
+    def allow(self, now: float) -> bool:
+        if self._t is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate)
+        self._t = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        self.refused += 1
+        return False

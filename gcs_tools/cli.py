@@ -20,7 +20,7 @@ import math
 import sys
 import time
 
-from autopilot import failures, modes
+from autopilot import failures, modes, signing
 from autopilot.atomic_file import write_atomically
 from autopilot.cli.common import int_in_range
 from gcs_tools import status as status_mod
@@ -52,7 +52,8 @@ from gcs_tools.plan_file import (
 PROG = "octo-gcs"
 FDI_MODES = {0: "off", 1: "estimate", 2: "manual"}
 WPL_SUFFIXES = (".txt", ".waypoints", ".wpl", ".mission")
-GLOBAL_DEFAULTS = {"connect": DEFAULT_URL, "timeout": 10.0, "system": None}
+GLOBAL_DEFAULTS = {"connect": DEFAULT_URL, "timeout": 10.0, "system": None,
+                   "signing_key": None}
 
 
 # --------------------------------------------------------------------------- output
@@ -83,7 +84,13 @@ def note(text: str) -> None:
 
 
 def _connect(args) -> Vehicle:
-    vehicle = Vehicle(args.connect, system=args.system)
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = signing.load_key_file(args.signing_key)
+        except signing.KeyFileError as err:
+            raise UsageError(f"--signing-key: {err}") from None
+    vehicle = Vehicle(args.connect, system=args.system, signing_key=key)
     try:
         for warning in vehicle.warnings:
             note(f"warning: {warning}")
@@ -646,6 +653,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
     common.add_argument("--system", metavar="N", type=_system_id, default=argparse.SUPPRESS,
                         help="target system id (default: the first autopilot heard)")
+    common.add_argument("--signing-key", metavar="FILE", default=argparse.SUPPRESS,
+                        help="sign every frame with this MAVLink 2 signing key file "
+                             "('passphrase TEXT' or 'key HEX', as octo-autopilot's)")
 
     parser = argparse.ArgumentParser(
         prog=PROG, parents=[common], formatter_class=_Formatter, epilog=EPILOG,

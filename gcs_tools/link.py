@@ -13,8 +13,9 @@ and keeps, for the callers:
   take :meth:`Vehicle.mark` before sending, then :meth:`Vehicle.wait_for` the answer
   after it.
 
-The same thread sends a GCS HEARTBEAT at 1 Hz for as long as the connection is open (the
-vehicle's GCS-loss failsafe counts them).
+With ``signing_key`` every frame sent is signed (MAVLink 2 signing) and only signed
+frames are taken.  The same thread sends a GCS HEARTBEAT at 1 Hz for as long as the
+connection is open (the vehicle's GCS-loss failsafe counts them).
 
 On top of that, the request/answer protocols, each with timeouts and retries:
 :meth:`~Vehicle.command` (COMMAND_LONG -> COMMAND_ACK, IN_PROGRESS followed to the final
@@ -240,7 +241,7 @@ class Vehicle:
 
     def __init__(self, url: str = DEFAULT_URL, *, system: int | None = None,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
-                 heartbeat_hz: float = 1.0):
+                 heartbeat_hz: float = 1.0, signing_key: bytes | None = None):
         self.url = url
         self.requested_system = system
         self.source_system = source_system
@@ -279,6 +280,10 @@ class Vehicle:
             raise UsageError(f"bad connection {url!r}: {exc}") from None
         self.conn.robust_parsing = True
         self.conn.mav.robust_parsing = True
+        if signing_key is not None:
+            # MAVLink 2 signing: every frame sent is signed; unsigned frames received
+            # are refused by pymavlink
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
         self._thread = threading.Thread(target=self._run, name="octo-gcs-link", daemon=True)
         self._thread.start()
 

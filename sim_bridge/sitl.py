@@ -9,14 +9,18 @@ simulation time; when the flight ends the metrics JSON of ``octo-sim offline``
 is computed from the controller's log (``w_true`` filled in from the fault
 schedule the simulator applied).  For a scenario with faults the fault-free twin
 is flown the same way afterwards: by default in lockstep, on request (``--twin``)
-in real time.
+in real time.  With ``--sim-link-faults`` an ``octo-relay`` runs as a third child
+between the controller and the simulator and impairs their link (loss, duplication,
+reordering, delay; :mod:`sim_bridge.relay`); its counters join the metrics JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -33,8 +37,12 @@ from autopilot.config import load_params, load_sitl
 from autopilot.flight_log import COLUMNS, read_csv_log, write_csv
 from autopilot.scenario import Scenario, load_scenario
 from sim_bridge.offline import Flight, flight_metrics
+from sim_bridge.relay import FaultSpec, parse_fault_spec
 
 EXIT_CHILD_DIED = 1
+#: How long octo-sitl waits for octo-relay to say where it listens (s).
+RELAY_STARTUP_S = 10.0
+_RELAY_LISTENING = re.compile(r"octo-relay: listening on [0-9.]+:(\d+)")
 
 
 class Child:
@@ -128,16 +136,17 @@ def free_port_offset(sitl, start: int = 1000, stop: int = 9000, step: int = 37) 
     raise RuntimeError("no block of free UDP ports")
 
 
-def pin_cpus(controller_pid: int, simulator_pid: int) -> None:
+def pin_cpus(controller_pid: int, simulator_pid: int, *other_pids: int) -> None:
     """Give the flight controller a CPU of its own (the last one allowed) and the simulator
-    and this supervisor the others, so that nothing preempts the controller's loop;
-    nothing on one CPU."""
+    (with ``other_pids``, the relay) and this supervisor the others, so that nothing
+    preempts the controller's loop; nothing on one CPU."""
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         return
     try:
         os.sched_setaffinity(controller_pid, {cpus[-1]})
-        os.sched_setaffinity(simulator_pid, set(cpus[:-1]))
+        for pid in (simulator_pid, *other_pids):
+            os.sched_setaffinity(pid, set(cpus[:-1]))
         os.sched_setaffinity(0, set(cpus[:-1]))
     except OSError:
         pass          # a process already gone is reported by the supervision loop
@@ -163,6 +172,8 @@ class Sitl:
                     for link in self.sitl.gcs_links]
         self.children: list[Child] = []
         self.stopping = False
+        self.faults: FaultSpec | None = args.sim_link_faults
+        self.relay_stats: dict = {}          # "flight" / "twin" -> the relay's counters
 
     # ---------------------------------------------------------------- argv
     def _common(self, twin: bool) -> list[str]:
@@ -188,10 +199,44 @@ class Sitl:
             argv += ["--speedup", a.speedup]
         return argv
 
-    def autopilot_argv(self, twin: bool, log: Path | None, stats: str | None) -> list[str]:
+    def relay_argv(self, stats: Path | None) -> list[str]:
+        """octo-relay between the controller and the simulator, on any free port."""
+        argv = [sys.executable, "-m", "sim_bridge.relay", "--listen", "127.0.0.1:0",
+                "--to", f"127.0.0.1:{self.sim_port}", *self.faults.relay_arguments()]
+        if self.faults.seed is None:
+            seed = self.args.seed if self.args.seed is not None else (
+                self.scenario.seed if self.scenario else None)
+            if seed is not None:
+                argv += ["--seed", str(seed)]
+        if stats:
+            argv += ["--stats-json", str(stats)]
+        return argv
+
+    def start_relay(self, quiet: bool, stats: Path | None) -> tuple[Child, int | None]:
+        """Start octo-relay; returns it and the port it listens on (None: it did not
+        start)."""
+        relay = Child("relay", self.relay_argv(stats), quiet)
+        self.children.append(relay)
+        end = time.monotonic() + RELAY_STARTUP_S
+        while time.monotonic() < end:
+            for line in list(relay.lines):
+                match = _RELAY_LISTENING.match(line)
+                if match:
+                    return relay, int(match.group(1))
+            if relay.poll() is not None:
+                break
+            time.sleep(0.02)
+        relay.stop()
+        print(f"octo-sitl: octo-relay did not start (code {relay.proc.returncode}): "
+              + " / ".join(relay.lines[-3:]), file=sys.stderr, flush=True)
+        return relay, None
+
+    def autopilot_argv(self, twin: bool, log: Path | None, stats: str | None,
+                       sim_port: int | None = None) -> list[str]:
         gcs = ",".join(f"{lp}:{host}:{rp}" for lp, host, rp in self.gcs)
         argv = [sys.executable, "-m", "autopilot.cli.autopilot",
-                "--sim", f"127.0.0.1:{self.sim_port}", "--gcs-ports", gcs, *self._common(twin)]
+                "--sim", f"127.0.0.1:{sim_port or self.sim_port}", "--gcs-ports", gcs,
+                *self._common(twin)]
         if log:
             argv += ["--log", str(log)]
         if stats:
@@ -203,17 +248,25 @@ class Sitl:
         return argv
 
     # ----------------------------------------------------------------- run
-    def fly(self, twin: bool, log: Path | None, stats: str | None) -> int:
-        """Run both processes until the controller finishes (or something dies)."""
+    def fly(self, twin: bool, log: Path | None, stats: str | None,
+            relay_stats: Path | None = None) -> int:
+        """Run both processes (and the relay, with --sim-link-faults) until the controller
+        finishes (or something dies)."""
         quiet = twin
         sim = Child("sim", self.sim_argv(twin), quiet)
         self.children = [sim]
-        time.sleep(0.2)
-        fc = Child("fc", self.autopilot_argv(twin, log, stats), quiet)
-        self.children.append(fc)
-        if self.args.pin:
-            pin_cpus(fc.proc.pid, sim.proc.pid)
+        relay = relay_port = None
         try:
+            if self.faults is not None:
+                relay, relay_port = self.start_relay(quiet, relay_stats)
+                if relay_port is None:
+                    return EXIT_CHILD_DIED
+            else:
+                time.sleep(0.2)
+            fc = Child("fc", self.autopilot_argv(twin, log, stats, relay_port), quiet)
+            self.children.append(fc)
+            if self.args.pin:
+                pin_cpus(fc.proc.pid, sim.proc.pid, *([relay.proc.pid] if relay else []))
             while True:
                 if self.stopping:
                     return 0
@@ -221,6 +274,11 @@ class Sitl:
                 if rc_sim is not None and not (rc_fc is not None and rc_fc == 0):
                     print(f"octo-sitl: octo-sim exited unexpectedly (code {rc_sim}); "
                           "stopping octo-autopilot", file=sys.stderr, flush=True)
+                    return EXIT_CHILD_DIED
+                rc_relay = relay.poll() if relay is not None else None
+                if rc_relay is not None and not (rc_fc is not None and rc_fc == 0):
+                    print(f"octo-sitl: octo-relay exited unexpectedly (code {rc_relay}); "
+                          "stopping octo-autopilot and octo-sim", file=sys.stderr, flush=True)
                     return EXIT_CHILD_DIED
                 if rc_fc is not None:
                     if rc_fc != 0 or (self.scenario is None):
@@ -233,6 +291,9 @@ class Sitl:
             for child in reversed(self.children):
                 child.stop()
             self.children = []
+            if relay_stats is not None and relay_stats.exists():
+                self.relay_stats["twin" if twin else "flight"] = json.loads(
+                    relay_stats.read_text())
 
     def run(self) -> int:
         a = self.args
@@ -245,11 +306,15 @@ class Sitl:
         what = f"scenario {self.scenario.name}" if self.scenario else "no scenario (GCS control)"
         print(f"octo-sitl: {what}, profile {self.profile}, {mode}; simulator on UDP "
               f"{self.sim_port}", flush=True)
+        if self.faults is not None:
+            print(f"octo-sitl: the simulator link runs through octo-relay: "
+                  f"{self.faults.impairment.describe()}", flush=True)
         print(connection_help([rp for _, _, rp in self.gcs]), flush=True)
         with tempfile.TemporaryDirectory(prefix="octo-sitl-") as tmp:
             log = Path(tmp) / "flight.csv" if self.scenario else None
+            relay_stats = Path(tmp) / "relay.json" if self.faults else None
             wall0 = time.perf_counter()
-            rc = self.fly(False, log, a.stats_json)
+            rc = self.fly(False, log, a.stats_json, relay_stats)
             wall = time.perf_counter() - wall0
             if rc != 0 or self.scenario is None or self.stopping:
                 return rc
@@ -258,7 +323,8 @@ class Sitl:
             if self.scenario.faults and a.twin is not False and (a.lockstep or a.twin):
                 print("octo-sitl: flying the fault-free twin", flush=True)
                 twin_log = Path(tmp) / "twin.csv"
-                rc = self.fly(True, twin_log, None)
+                rc = self.fly(True, twin_log, None,
+                              Path(tmp) / "relay-twin.json" if self.faults else None)
                 if rc != 0 or self.stopping:
                     return rc
                 twin = flight_from_log(twin_log, self.scenario.fault_free_twin(), self._seed())
@@ -285,7 +351,17 @@ class Sitl:
                           events=fault_events(flight.scenario.faults))
         if a.stats_json and os.path.exists(a.stats_json):
             result["timing"] = json.loads(Path(a.stats_json).read_text())
+        if self.faults is not None:
+            result["sim_link_faults"] = {"impairment": dataclasses.asdict(
+                self.faults.impairment), **self.relay_stats}
         write_json(result, a.json)
+
+
+def sim_link_faults_arg(text: str) -> FaultSpec:
+    try:
+        return parse_fault_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 @guarded
@@ -317,6 +393,13 @@ def main(argv=None) -> int:
                          "here (default: logs; '' for none)")
     ap.add_argument("--param-file", metavar="FILE",
                     help="keep the controller's MAVLink parameters in FILE across runs")
+    ap.add_argument("--sim-link-faults", type=sim_link_faults_arg, metavar="SPEC",
+                    help="run the simulator link through octo-relay, impaired both ways: "
+                         "SPEC is loss=P,dup=P,reorder=P[,delay_ms=D,jitter_ms=J,"
+                         "hold_ms=H,seed=N] (any subset; e.g. "
+                         "loss=0.2,dup=0.05,reorder=0.05); the seed defaults to the "
+                         "flight's; the relay's counters are in the metrics JSON "
+                         "(sim_link_faults)")
     args = ap.parse_args(argv)
     try:
         speedup_arg(args.speedup)

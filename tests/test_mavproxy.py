@@ -148,3 +148,39 @@ def test_a_hover_survives_rotor_3_killed_from_mavproxy(procs, tmp_path):
     finally:
         mp.close()
         link.close()
+
+
+def test_mavproxy_sets_up_signing_over_the_trusted_link_and_arms_signed(procs, tmp_path):
+    """``signing setup PASSPHRASE`` in MAVProxy sends SETUP_SIGNING on the vehicle's
+    trusted link and signs from then on: its ``arm throttle`` is taken, while the same
+    command unsigned from another client is dropped."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    from autopilot import signing
+    from autopilot.mavlink_udp import MavlinkUdp
+    key_file = tmp_path / "signing.key"
+    sim_port, mp_local, mp_remote, api_local, api_remote = free_udp_ports(5)
+    start_sim(procs, sim_port, "--profile", "realistic")
+    fc = start_autopilot(procs, sim_port, mp_local, mp_remote, "--profile", "realistic",
+                         "--gcs-ports", f"{mp_local}:{mp_remote},{api_local}:{api_remote}",
+                         "--signing-key", str(key_file), "--signing-trusted-port",
+                         str(mp_local))
+    mp = MavProxy(mp_remote, tmp_path)
+    other = MavlinkUdp(("127.0.0.1", api_remote), ("127.0.0.1", api_local), 255, 191)
+    try:
+        assert mp.wait_for("Received", 30.0), mp.output()
+        mp.send("signing setup octorotor-passphrase")
+        assert mp.wait_for("Setup signing key", 5.0), mp.output()
+        assert fc.wait_for("signing key set", 5.0), fc.output()
+        assert signing.load_key_file(key_file) == signing.key_from_passphrase(
+            "octorotor-passphrase")
+        other.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                  1, 0, 0, 0, 0, 0, 0))
+        assert fc.wait_for("unsigned COMMAND_LONG dropped", 3.0), fc.output()
+        assert "armed" not in fc.output().replace("disarmed", "")
+        mp.send("arm throttle")
+        assert mp.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0), mp.output()
+        assert fc.wait_for("armed", 2.0), fc.output()
+    finally:
+        other.close()
+        mp.close()

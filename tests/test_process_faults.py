@@ -165,3 +165,26 @@ def test_a_killed_controller_loses_at_most_the_last_second_of_its_logs(procs, tm
     # second is missing
     assert (killed - armed) - float(rows[-1].split(",")[0]) <= 1.0
     gcs.close()
+
+
+def test_rows_written_before_the_loop_went_quiet_reach_the_disk(procs, tmp_path):
+    """Armed, then disarmed (no more rows): a kill 1.5 s later loses none of the rows."""
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    gcs = _gcs_link(gcs_local, gcs_remote)
+    csv_log = tmp_path / "fc.csv"
+    start_sim(procs, sim_port)
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, "--log", str(csv_log))
+    assert fc.wait_for("simulator link up", 10.0), fc.output()
+    arm_sent = time.monotonic()
+    assert command(gcs, ARM, 1.0)[0] == M.MAV_RESULT_ACCEPTED
+    collect(gcs, 1.0)
+    disarm_sent = time.monotonic()
+    assert command(gcs, ARM, 0.0, 21196.0)[0] == M.MAV_RESULT_ACCEPTED     # forced
+    collect(gcs, 1.5)
+    fc.stop(signal.SIGKILL)
+    rows = [r for r in csv_log.read_text().splitlines()[1:] if r.count(",") > 50]
+    assert rows
+    # the last row is the last control step before the disarm (each command is taken
+    # within a few periods of being sent)
+    assert float(rows[-1].split(",")[0]) >= (disarm_sent - arm_sent) - 0.1
+    gcs.close()

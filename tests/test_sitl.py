@@ -138,8 +138,8 @@ def test_garbage_and_foreign_frames_on_the_simulator_link_are_ignored(procs, tmp
         time.sleep(0.005)
     assert fc.p.wait(15) == 0, fc.output()
     s = json.loads(stats.read_text())
-    assert s["sim_link"]["garbage"] >= 200
-    assert s["sim_link"]["foreign"] >= 400
+    # none of it came from the simulator's address: counted, never read as a state
+    assert s["sim_link"]["other_address"] == 800
     data = read_csv_log(log)
     assert -data["z"][-1] == pytest.approx(2.0, abs=0.1)
     assert np.max(data["t"]) < 5.0               # the bogus time stamp was not adopted

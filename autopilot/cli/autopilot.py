@@ -74,6 +74,16 @@ def main(argv=None) -> int:
                          "(NAME: value lines): read at start, saved after every accepted "
                          "PARAM_SET; an unusable file leaves every parameter at its default "
                          "with a warning (default: none, changes last until exit)")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing key file ('passphrase TEXT' or 'key HEX'): what "
+                         "changes the vehicle is then acted on only when signed with it, and "
+                         "every frame sent is signed (default: no signing)")
+    ap.add_argument("--signing-trusted-port", type=port_arg, metavar="PORT",
+                    help="take SETUP_SIGNING (key set-up) only on the GCS link with this "
+                         "local port; the key it sets is saved to --signing-key")
+    ap.add_argument("--signing-strict", action="store_true",
+                    help="with a key, drop unsigned read-only requests too (parameter and "
+                         "mission reads); telemetry is sent either way")
     args = ap.parse_args(argv)
     sitl = load_sitl(args.params)
     scenario = load_scenario(args.scenario, args.params) if args.scenario else None
@@ -88,7 +98,10 @@ def main(argv=None) -> int:
                           sim_endpoint=args.sim, gcs_ports=args.gcs_ports, bind=args.bind,
                           log_path=args.log, stats_path=args.stats_json,
                           duration_s=args.duration, sim_local_port=args.sim_local_port,
-                          param_file=args.param_file, tlog_dir=args.tlog_dir)
+                          param_file=args.param_file, tlog_dir=args.tlog_dir,
+                          signing_key_file=args.signing_key,
+                          signing_trusted_port=args.signing_trusted_port,
+                          signing_strict=args.signing_strict)
     return fc.run()
 
 

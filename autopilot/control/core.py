@@ -52,7 +52,8 @@ class FlightCore:
             self.design.B2, vehicle.omega_min, vehicle.omega_max,
             controller.allocation.min_relative_eigenvalue,
             controller.allocation.replan_tolerance)
-        self.fdi = RotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s)
+        self.fdi = RotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s,
+                                 command_period_s=controller.period_s)
         self.fdi_mode = "estimate"
         self.manual_w = (1.0,) * 8
         self._trim = trim_virtual_control(vehicle)
@@ -83,6 +84,9 @@ class FlightCore:
         if omega_meas is not None and self._last_cmd is not None:
             w = self.fdi.update(omega_meas, self._last_cmd, dt)
         else:
+            if self._last_cmd is not None:
+                # no measurement (a lost state): the next one may reflect this command
+                self.fdi.add_command(self._last_cmd)
             w = self.fdi.w
         if self.fdi_mode == "estimate":
             return w

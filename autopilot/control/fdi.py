@@ -30,7 +30,10 @@ it, ``c_eff = clip(x / ((1 - a) eta_hat), c_lo, c_hi)`` with ``x = Omega_meas[k]
 a Omega_meas[k-1]``; below ``min_expected_speed`` it is not judged.  With a steady
 command (hover, a fault at any steady flight) the window collapses to that command,
 so detection is as immediate as without it; a step command (a spin-up from rest)
-is judged once the window has moved past it.
+is judged once the window has moved past it.  When the commands come once per control
+period (``command_period_s``) the window holds the commands of every period, including
+those of periods that brought no measurement (:meth:`RotorSpeedFdi.add_command`: a lossy
+simulator link), since the next measurement may reflect any of them.
 """
 
 from __future__ import annotations
@@ -62,10 +65,13 @@ def _post_change_mean(run_raw: list, before: float) -> tuple[float, int]:
 class RotorSpeedFdi:
     """Effectiveness estimator for ``n`` rotors."""
 
-    def __init__(self, params: FdiParams, motor_time_constant_s: float, n_rotors: int = 8):
+    def __init__(self, params: FdiParams, motor_time_constant_s: float, n_rotors: int = 8,
+                 command_period_s: float | None = None):
         self.params = params
         self.tau = motor_time_constant_s
         self.n = n_rotors
+        #: the commands come once per this period (None: once per measurement)
+        self.command_period_s = command_period_s
         self._dt = None
         self._a = 0.0
         self._noise_gain = 1.0
@@ -91,7 +97,7 @@ class RotorSpeedFdi:
 
     def _window(self) -> int:
         """The commands kept: those of the last ``max_command_delay_s``, and this one."""
-        dt = self._dt or 0.0
+        dt = self.command_period_s or self._dt or 0.0
         if dt <= 0.0:
             return 1
         return 1 + math.ceil(self.params.max_command_delay_s / dt - 1e-9)
@@ -108,6 +114,11 @@ class RotorSpeedFdi:
             self._noise_gain = 1.0
         ts = self.params.smoothing_time_s
         self._alpha = dt / (ts + dt) if ts > 0.0 else 1.0
+
+    def add_command(self, commanded) -> None:
+        """A command applied over a period that brought no measurement: kept in the window,
+        so that the next measurement is judged against it too (it may reflect it)."""
+        self._commands.append(commanded)
 
     def update(self, measured, commanded, dt: float) -> tuple:
         """Take the rotor speeds measured now and the (limited) commands that were applied
