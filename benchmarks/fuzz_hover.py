@@ -49,9 +49,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot.flight_log import read_csv_log
-from autopilot.mavlink_udp import MavlinkUdp
-from autopilot.parameters import decode_value
 from gcs_tools.fuzz import FuzzGenerator, describe_counts
+from gcs_tools.probe import GroundProbe
 from sim_bridge.sitl import pin_cpus
 
 
@@ -66,66 +65,7 @@ def free_ports(n: int) -> list[int]:
             s.close()
 
 
-class Ground:
-    """The benchmark's ground station on the vehicle's GCS link."""
-
-    def __init__(self, local: int, remote: int):
-        self.link = MavlinkUdp(("127.0.0.1", remote), ("127.0.0.1", local), 255, 190)
-        self.heartbeats: list = []
-        self.sent = 0                   # datagrams this ground station sent
-
-    def send(self, msg) -> None:
-        self.link.send(msg)
-        self.sent += 1
-
-    def drain(self) -> list:
-        got = []
-        for msgs, _ in self.link.receive():
-            got.extend(msgs)
-        self.heartbeats.extend(m for m in got if m.get_type() == "HEARTBEAT")
-        return got
-
-    def wait(self, want, timeout: float, what: str):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            for m in self.drain():
-                if want(m):
-                    return m
-            time.sleep(0.005)
-        raise SystemExit(f"no {what} within {timeout} s")
-
-    def arm(self) -> None:
-        self.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                 1.0, 0, 0, 0, 0, 0, 0))
-        ack = self.wait(lambda m: m.get_type() == "COMMAND_ACK", 3.0, "COMMAND_ACK")
-        if ack.result != M.MAV_RESULT_ACCEPTED:
-            raise SystemExit(f"arming refused: {ack.result}")
-
-    def heartbeat(self):
-        return self.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, "HEARTBEAT")
-
-    def parameters(self) -> dict:
-        self.send(M.MAVLink_param_request_list_message(1, 1))
-        values: dict = {}
-        count = None
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end and (count is None or len(values) < count):
-            for m in self.drain():
-                if m.get_type() == "PARAM_VALUE":
-                    count = m.param_count
-                    values[m.param_index] = (m.param_id,
-                                             decode_value(m.param_value, m.param_type))
-            time.sleep(0.005)
-        if count is None or len(values) != count:
-            raise SystemExit(f"parameter list incomplete: {len(values)} of {count}")
-        return dict(values.values())
-
-    def mission_count(self) -> int:
-        self.send(M.MAVLink_mission_request_list_message(1, 1, 0))
-        return self.wait(lambda m: m.get_type() == "MISSION_COUNT", 3.0, "MISSION_COUNT").count
-
-
-def send(datagrams, port: int, rate: float, ground: Ground) -> float:
+def send(datagrams, port: int, rate: float, ground: GroundProbe) -> float:
     """Send every datagram to 127.0.0.1:``port`` (``rate`` per second, 0: unpaced),
     draining the ground station now and then; returns the seconds taken."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -165,7 +105,7 @@ def fly(datagrams, port_name: str, rate: float, pin: bool, hold_s: float | None)
                                f"{gcs_local}:{gcs_remote}", "--sim-local-port", str(sim_local),
                                "--stats-json", str(fc_stats), "--log", str(log)],
                               stdout=outs[1], stderr=subprocess.STDOUT)
-        ground = Ground(gcs_local, gcs_remote)
+        ground = GroundProbe(gcs_local, gcs_remote)
         try:
             if pin:
                 pin_cpus(fc.pid, sim.pid)
@@ -175,7 +115,8 @@ def fly(datagrams, port_name: str, rate: float, pin: bool, hold_s: float | None)
                     raise SystemExit("the vehicle did not come up:\n"
                                      + (tmp / "fc.out").read_text()[-2000:])
                 time.sleep(0.05)
-            ground.arm()
+            if ground.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) != M.MAV_RESULT_ACCEPTED:
+                raise SystemExit("arming refused")
             time.sleep(1.0)
             hb = ground.heartbeat()
             params_before = ground.parameters()

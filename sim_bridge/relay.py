@@ -66,6 +66,7 @@ from autopilot.cli.common import (
     seed_arg,
     warn_if_exposed,
 )
+from sim_bridge.signal_wake import SignalWake
 
 #: ``up``: client to server; ``down``: server to client.
 DIRECTIONS = ("up", "down")
@@ -338,8 +339,7 @@ class Relay:
             s.setblocking(False)
         self.listen = self.client_sock.getsockname()
         self.source = self.server_sock.getsockname()
-        self._wake_r: socket.socket | None = None
-        self._wake_w: socket.socket | None = None
+        self._wake = SignalWake()
 
     # ------------------------------------------------------------------ pieces
     def _drain(self, sock: socket.socket) -> list[tuple[bytes, tuple]]:
@@ -398,18 +398,14 @@ class Relay:
         now = time.monotonic()
         nxt = self.next_time()
         wait = max_wait_s if nxt is None else min(max_wait_s, max(0.0, nxt - now))
-        fds = [self.client_sock, self.server_sock]
-        if self._wake_r is not None:
-            fds.append(self._wake_r)
+        fds = [self.client_sock.fileno(), self.server_sock.fileno()]
+        if self._wake.fd is not None:
+            fds.append(self._wake.fd)
         try:
             ready = select.select(fds, [], [], wait)[0]
         except InterruptedError:
             ready = []
-        if self._wake_r is not None and self._wake_r in ready:
-            try:
-                self._wake_r.recv(4096)
-            except OSError:
-                pass
+        self._wake.drain(ready)
         while self._cut_toggles:
             self._cut_toggles -= 1
             self.set_cut(not self.links["up"].cut)
@@ -435,52 +431,22 @@ class Relay:
 
     def run(self) -> int:
         """Relay until SIGTERM or SIGINT; print and write the counters; exit status 0."""
-        previous = self._install_signals()
+        self._wake.install({signal.SIGTERM: self._stop, signal.SIGINT: self._stop,
+                            signal.SIGUSR1: self._toggle_cut})
         self._out(self.startup_line())
         try:
             while not self.stopped:
                 self.run_once()
         finally:
-            self._restore_signals(previous)
+            self._wake.restore()
             code = self.finish()
         return code
 
-    def _install_signals(self) -> list:
-        previous = []
-        try:
-            self._wake_r, self._wake_w = socket.socketpair()
-            self._wake_r.setblocking(False)
-            self._wake_w.setblocking(False)
-            previous.append(("fd", signal.set_wakeup_fd(self._wake_w.fileno(),
-                                                        warn_on_full_buffer=False)))
-        except (ValueError, OSError):          # not the main thread: no signals
-            self._close_wake()
-            return previous
+    def _stop(self) -> None:
+        self.stopped = True
 
-        def on_signal(signum, frame):
-            self.stopped = True
-
-        def on_cut(signum, frame):
-            self._cut_toggles += 1
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            previous.append((sig, signal.signal(sig, on_signal)))
-        previous.append((signal.SIGUSR1, signal.signal(signal.SIGUSR1, on_cut)))
-        return previous
-
-    def _restore_signals(self, previous: list) -> None:
-        for what, old in previous:
-            if what == "fd":
-                signal.set_wakeup_fd(old)
-            else:
-                signal.signal(what, old)
-        self._close_wake()
-
-    def _close_wake(self) -> None:
-        for s in (self._wake_r, self._wake_w):
-            if s is not None:
-                s.close()
-        self._wake_r = self._wake_w = None
+    def _toggle_cut(self) -> None:
+        self._cut_toggles += 1
 
     def stats(self) -> dict:
         return {

@@ -98,7 +98,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import struct
 import sys
 import time
@@ -115,6 +114,7 @@ from autopilot.scenario import Scenario
 from autopilot.timing import poll_readable
 from sim_bridge.offline import apply_fault
 from sim_bridge.plant import N_ROTORS, OctorotorPlant
+from sim_bridge.signal_wake import SignalWake
 
 US_PER_S = 1_000_000
 NS_PER_S = 1_000_000_000
@@ -239,8 +239,7 @@ class Simulator:
         self.steps_since_base = 0
         self._mismatch_warned = False
         self._wall0_ns = self.clock()
-        self._wake_r: socket.socket | None = None
-        self._wake_w: socket.socket | None = None
+        self._wake = SignalWake()
 
     def new_plant(self) -> None:
         """The plant at its start (the same seed: the same gusts and sensor noise again)."""
@@ -587,8 +586,8 @@ class Simulator:
                 self.sleep(timeout)
             return
         fds = [self.link.fileno()]
-        if self._wake_r is not None:
-            fds.append(self._wake_r.fileno())
+        if self._wake.fd is not None:
+            fds.append(self._wake.fd)
         # flat-out lockstep: poll for the controls a little before blocking
         spin = self.sitl.lockstep_spin_s if (self.lockstep and self.started
                                              and self.speedup is None) else 0.0
@@ -596,11 +595,7 @@ class Simulator:
             ready = poll_readable(fds, min(spin, timeout), timeout)
         except (OSError, ValueError):
             return
-        if self._wake_r is not None and self._wake_r.fileno() in ready:
-            try:
-                self._wake_r.recv(4096)
-            except OSError:
-                pass
+        self._wake.drain(ready)
 
     def run_once(self) -> None:
         """One pass of the loop: read, fly what is due, service timers, wait."""
@@ -623,39 +618,6 @@ class Simulator:
             wake = min(wake, self.next_deadline_ns())
         self._wait(wake, now)
 
-    def _install_signals(self) -> list:
-        previous = []
-        try:
-            self._wake_r, self._wake_w = socket.socketpair()
-            self._wake_r.setblocking(False)
-            self._wake_w.setblocking(False)
-            old_fd = signal.set_wakeup_fd(self._wake_w.fileno(), warn_on_full_buffer=False)
-            previous.append(("fd", old_fd))
-        except (ValueError, OSError):         # not the main thread
-            self._close_wake()
-            return previous
-
-        def on_signal(signum, frame):
-            self.stop(0)
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            previous.append((sig, signal.signal(sig, on_signal)))
-        return previous
-
-    def _restore_signals(self, previous: list) -> None:
-        for what, old in previous:
-            if what == "fd":
-                signal.set_wakeup_fd(old)
-            else:
-                signal.signal(what, old)
-        self._close_wake()
-
-    def _close_wake(self) -> None:
-        for s in (self._wake_r, self._wake_w):
-            if s is not None:
-                s.close()
-        self._wake_r = self._wake_w = None
-
     def startup_line(self) -> str:
         host, port = self.address[:2]
         mode = "lockstep" if self.lockstep else "real time"
@@ -668,14 +630,16 @@ class Simulator:
 
     def run(self, install_signals: bool = True) -> int:
         """Run until stopped (signal, ``--duration``, a diverged plant); returns the exit code."""
-        previous = self._install_signals() if install_signals else []
+        if install_signals:
+            self._wake.install({signal.SIGTERM: lambda: self.stop(0),
+                                signal.SIGINT: lambda: self.stop(0)})
         self._wall0_ns = self.clock()
         self.say(self.startup_line())
         try:
             while not self.stopped:
                 self.run_once()
         finally:
-            self._restore_signals(previous)
+            self._wake.restore()
             self.finish()
         return self.exit_code
 

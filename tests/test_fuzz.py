@@ -32,9 +32,9 @@ from autopilot.config import load_params, load_sitl
 from autopilot.flight_controller import FlightController
 from autopilot.flight_log import read_csv_log
 from autopilot.mavlink_udp import MavlinkUdp
-from autopilot.parameters import decode_value
 from autopilot.scenario import Reference
 from gcs_tools.fuzz import GCS_CLASSES, MAX_UDP_PAYLOAD, SIM_CLASSES, FuzzGenerator
+from gcs_tools.probe import GroundProbe
 from sim_bridge.simulator import _CONTROLS_CODEC, Simulator
 
 SITL = load_sitl()
@@ -267,61 +267,7 @@ def test_only_the_simulators_address_speaks_for_it():
 
 
 # ---------------------------------------------------------------- end to end
-class Ground:
-    """The test's ground station on the vehicle's GCS link."""
-
-    def __init__(self, local: int, remote: int):
-        self.link = MavlinkUdp(("127.0.0.1", remote), ("127.0.0.1", local), 255, 190)
-        self.heartbeats: list = []
-
-    def drain(self) -> list:
-        got = []
-        for msgs, _ in self.link.receive():
-            got.extend(msgs)
-        self.heartbeats.extend(m for m in got if m.get_type() == "HEARTBEAT")
-        return got
-
-    def wait(self, want, timeout: float, what: str):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            for m in self.drain():
-                if want(m):
-                    return m
-            time.sleep(0.005)
-        raise AssertionError(f"no {what} within {timeout} s")
-
-    def command(self, cmd, *params) -> int:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.link.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
-        return self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 3.0,
-                         f"COMMAND_ACK of {cmd}").result
-
-    def heartbeat(self):
-        self.heartbeats.clear()
-        return self.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, "HEARTBEAT")
-
-    def parameters(self) -> dict:
-        """Every parameter, by the parameter protocol: ``{name: value}``."""
-        self.link.send(M.MAVLink_param_request_list_message(1, 1))
-        values: dict = {}
-        count = None
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end and (count is None or len(values) < count):
-            for m in self.drain():
-                if m.get_type() == "PARAM_VALUE":
-                    count = m.param_count
-                    values[m.param_index] = (m.param_id,
-                                             decode_value(m.param_value, m.param_type))
-            time.sleep(0.005)
-        assert count is not None and len(values) == count, (count, len(values))
-        return dict(values.values())
-
-    def mission_count(self) -> int:
-        self.link.send(M.MAVLink_mission_request_list_message(1, 1, 0))
-        return self.wait(lambda m: m.get_type() == "MISSION_COUNT", 3.0, "MISSION_COUNT").count
-
-
-def send_fuzz(datagrams, port: int, ground: Ground, rate_hz: float) -> float:
+def send_fuzz(datagrams, port: int, ground: GroundProbe, rate_hz: float) -> float:
     """Send ``datagrams`` to 127.0.0.1:``port`` at ``rate_hz`` from a socket of their own,
     draining the ground station meanwhile; returns the seconds it took."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -352,7 +298,7 @@ def test_fuzzing_a_port_of_the_hovering_vehicle_changes_nothing(procs, tmp_path,
     fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, "--sim-local-port",
                          str(sim_local), "--stats-json", str(fc_stats), "--log", str(log))
     assert fc.wait_for("simulator link up", 10.0), fc.output()
-    ground = Ground(gcs_local, gcs_remote)
+    ground = GroundProbe(gcs_local, gcs_remote)
     try:
         assert ground.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
         assert fc.wait_for("armed, holding", 2.0), fc.output()

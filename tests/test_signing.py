@@ -282,3 +282,31 @@ def test_octo_gcs_with_the_key_is_obeyed_and_without_it_is_not(procs, tmp_path):
     assert fc.wait_for("armed, holding", 2.0), fc.output()
     bad = octo_gcs("--signing-key", str(tmp_path / "missing.key"), "status")
     assert bad.returncode == 2 and "--signing-key:" in bad.stderr
+
+
+def test_a_signed_mission_upload_and_failure_injection_work(signed_vehicle):
+    """Signed, the mission upload goes through, an unsigned item in the middle of it is
+    dropped (the upload waits for the signed one), and a signed injection is applied."""
+    from test_mission_protocol import wait_for, waypoint
+    fc, gcs, _ = signed_vehicle
+    gcs.set_signing(KEY, signing.timestamp_at(time.time()), 0)
+    items = [waypoint(0, command=M.MAV_CMD_NAV_TAKEOFF, z=5.0), waypoint(1, 400)]
+    gcs.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    assert wait_for(gcs, "MISSION_REQUEST_INT", seq=0)
+    gcs.send(items[0])
+    assert wait_for(gcs, "MISSION_REQUEST_INT", seq=1)
+    intruder = M.MAVLink(None, 255, 190)                  # unsigned, same ids
+    gcs.send_bytes(waypoint(1, 999).pack(intruder))
+    gcs.send(items[1])
+    assert wait_for(gcs, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    gcs.send(M.MAVLink_mission_request_int_message(1, 1, 1, 0))
+    assert wait_for(gcs, "MISSION_ITEM_INT", seq=1).x == items[1].x     # not the intruder's
+    gcs.send(M.MAVLink_command_long_message(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert _answers(gcs, "COMMAND_ACK", command=ARM)[0].result == M.MAV_RESULT_ACCEPTED
+    gcs.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_INJECT_FAILURE, 0,
+                                            M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF,
+                                            3, 0, 0, 0, 0))
+    results = [a.result for a in _answers(gcs, "COMMAND_ACK", 1.0,
+                                         command=M.MAV_CMD_INJECT_FAILURE)]
+    assert results[-1] == M.MAV_RESULT_ACCEPTED, results
+    assert fc.wait_for("rotor 3 failed", 2.0), fc.output()
