@@ -106,7 +106,7 @@ from autopilot.control.allocation import AUTHORITY_CODES
 from autopilot.control.core import FlightCore
 from autopilot.control.effectiveness import hover_speed
 from autopilot.logs import CsvLog, TlogWriter
-from autopilot.mavlink_codec import SIM_LINK_CODECS
+from autopilot.mavlink_codec import SIM_LINK_CODECS, resign_frames
 from autopilot.mavlink_udp import MavlinkUdp
 from autopilot.mission import MissionServer
 from autopilot.navigator import ON_GROUND, Navigator, nav_params_from
@@ -258,7 +258,8 @@ class FlightController:
                  param_file: str | Path | None = None, tlog_dir: str | Path | None = None,
                  parameters: ParameterTable | None = None, out=print,
                  signing_key_file: str | Path | None = None,
-                 signing_trusted_port: int | None = None, signing_strict: bool = False):
+                 signing_trusted_port: int | None = None, signing_strict: bool = False,
+                 sim_signing_key: bytes | None = None):
         self.sitl = sitl
         self._restart_backstep_usec = int(sitl.link_timeout_s * 1e6)
         self.scenario = scenario
@@ -298,6 +299,8 @@ class FlightController:
         self.sim = MavlinkUdp((bind, sim_local_port), sim, sitl.system_id, sitl.component_id,
                               name="sim")
         self.sim_src = (sitl.sim_system_id, sitl.sim_component_id)
+        if sim_signing_key is not None:          # both ends sign, both take only signed
+            self.sim.sign_and_require(sim_signing_key, signing.timestamp_at(time.time()))
         self.counters = SimLinkCounters()
         self.period_error = Histogram()
         self.compute = Histogram()
@@ -1618,6 +1621,8 @@ class FlightController:
             if s.time_usec == s_before and s.time_usec == self._answered_usec \
                     and self._last_controls is not None:
                 self.counters.duplicates_answered += 1
+                if self.sim.writer.key is not None:   # signed: fresh signatures
+                    self._last_controls = resign_frames(self._last_controls, self.sim.writer)
                 self.sim.send_bytes(self._last_controls)
             elif not self.armed and self.scenario is not None and not self.finished \
                     and not self.aborted:
@@ -1689,7 +1694,9 @@ class FlightController:
             "period_error_us": self.period_error.summary() if not self.lockstep else None,
             "compute_us": self.compute.summary(),
             "missed_periods": self.scheduler.missed if not self.lockstep else None,
-            "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict()},
+            "sim_link": {**self.counters.as_dict(), **self.sim.counters.as_dict(),
+                         "signing": (self.sim.required_check.counters.as_dict()
+                                     if self.sim.required_check is not None else None)},
             "gcs_links": {link.name: link.counters.as_dict() for link in self.gcs},
             "gcs_commands": self.gcs_commands,
             "handler_errors": self.handler_errors,

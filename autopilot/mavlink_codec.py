@@ -10,6 +10,7 @@ does not know, or signed frames, are left to pymavlink.
 
 from __future__ import annotations
 
+import hashlib
 import struct
 
 from fastcrc import crc16
@@ -63,42 +64,58 @@ class MessageCodec:
 
 
 class Frame:
-    """A decoded frame: the sender, its sequence number and the fields by name."""
+    """A decoded frame: the sender, its sequence number and the fields by name;
+    ``signed`` is the whole frame's bytes when it carries a signature (for the check),
+    else None."""
 
-    __slots__ = ("msgid", "src_system", "src_component", "seq", "fields")
+    __slots__ = ("msgid", "src_system", "src_component", "seq", "fields", "signed")
 
-    def __init__(self, msgid, src_system, src_component, seq, fields):
+    def __init__(self, msgid, src_system, src_component, seq, fields, signed=None):
         self.msgid = msgid
         self.src_system = src_system
         self.src_component = src_component
         self.seq = seq
         self.fields = fields
+        self.signed = signed
 
 
 class Mavlink2Writer:
-    """Frames payloads with this node's ids and a running sequence number."""
+    """Frames payloads with this node's ids and a running sequence number; with a
+    signing ``key`` (MAVLink 2 signing, :mod:`autopilot.signing`) each frame is signed
+    as link ``link_id`` with ``timestamp``, which grows by one per frame."""
 
     def __init__(self, system_id: int, component_id: int):
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
+        self.key: bytes | None = None
+        self.link_id = 0
+        self.timestamp = 0
 
     def frame(self, codec: MessageCodec, **fields) -> bytes:
         payload = codec.pack(**fields)
-        header = HEADER.pack(STX_V2, len(payload), 0, 0, self.seq, self.system_id,
-                             self.component_id, codec.id & 0xFFFF, codec.id >> 16)
+        signed = self.key is not None
+        header = HEADER.pack(STX_V2, len(payload), 1 if signed else 0, 0, self.seq,
+                             self.system_id, self.component_id, codec.id & 0xFFFF,
+                             codec.id >> 16)
         self.seq = (self.seq + 1) % 256
         body = header[1:] + payload
         crc = _mcrf4xx(bytes([codec.crc_extra]), _mcrf4xx(body))
-        return header + payload + struct.pack("<H", crc)
+        frame = header + payload + struct.pack("<H", crc)
+        if signed:
+            frame += bytes([self.link_id]) + self.timestamp.to_bytes(6, "little")
+            frame += hashlib.sha256(self.key + frame).digest()[:6]
+            self.timestamp += 1
+        return frame
 
 
 def split_frames(data: bytes, codecs: dict) -> tuple[list[Frame], list[bytes], int]:
     """Walk the frames of one datagram.
 
     Returns (frames decoded here, raw frames left for pymavlink, count of bad bytes
-    runs).  A frame is decoded here when its id is in ``codecs``, it is unsigned and its
-    CRC matches; anything else that looks like a frame goes to the raw list.
+    runs).  A frame is decoded here when its id is in ``codecs`` and its CRC matches (a
+    signed one keeps its bytes in ``Frame.signed``: the signature is not checked
+    here); anything else that looks like a frame goes to the raw list.
     """
     frames: list[Frame] = []
     raw: list[bytes] = []
@@ -119,18 +136,42 @@ def split_frames(data: bytes, codecs: dict) -> tuple[list[Frame], list[bytes], i
             break
         msgid = lo | (hi << 16)
         codec = codecs.get(msgid)
-        if codec is None or incompat & 1:
+        if codec is None:
             raw.append(data[i:end])
         else:
             body_end = i + HEADER_LEN + length
             crc = _mcrf4xx(bytes([codec.crc_extra]), _mcrf4xx(data[i + 1:body_end]))
             if crc == data[body_end] | (data[body_end + 1] << 8):
                 frames.append(Frame(msgid, sysid, compid, seq,
-                                    codec.unpack(data[i + HEADER_LEN:body_end])))
+                                    codec.unpack(data[i + HEADER_LEN:body_end]),
+                                    data[i:end] if incompat & 1 else None))
             else:
                 bad += 1
         i = end
     return frames, raw, bad
+
+
+def resign_frames(data: bytes, writer: Mavlink2Writer) -> bytes:
+    """``data`` (whole MAVLink 2 frames) with each signed frame's signature made again
+    with ``writer``'s key, link id and next time stamps: a datagram sent again (a
+    lockstep resend) must not look like a replay of itself."""
+    out = bytearray()
+    i, n = 0, len(data)
+    while i + HEADER_LEN <= n and data[i] == STX_V2:
+        length, incompat = data[i + 1], data[i + 2]
+        end = i + HEADER_LEN + length + CRC_LEN
+        frame = data[i:end]
+        if incompat & 1 and writer.key is not None:
+            frame += bytes([writer.link_id]) + writer.timestamp.to_bytes(6, "little")
+            frame += hashlib.sha256(writer.key + frame).digest()[:6]
+            writer.timestamp += 1
+            end += SIGNATURE_LEN
+        elif incompat & 1:
+            end += SIGNATURE_LEN
+            frame = data[i:end]
+        out += frame
+        i = end
+    return bytes(out) + data[i:]
 
 
 #: The simulator link's messages.

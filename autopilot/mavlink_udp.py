@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot import signing
 from autopilot.mavlink_codec import Mavlink2Writer, split_frames
 
 MAX_DATAGRAM = 65535
@@ -71,14 +72,24 @@ class MavlinkUdp:
         self.counters = LinkCounters()
         #: called with the bytes of every datagram sent and received (a telemetry log)
         self.tap = None
+        #: when set, the parse methods keep only frames signed with its key and fresh
+        #: (the others are counted in its counters)
+        self.required_check: signing.SignatureCheck | None = None
 
     # ---------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list:
         """The valid messages of one datagram.  A datagram with anything that is not a
-        valid frame counts once as garbage (never raised)."""
+        valid frame counts once as garbage (never raised).  With :attr:`required_check`
+        set, only the messages signed with its key and fresh are returned."""
         good, bad = self._parse(data)
         self.counters.garbage += bad
-        return good
+        return self._signed_only(good)
+
+    def _signed_only(self, msgs: list) -> list:
+        check = self.required_check
+        if check is None:
+            return msgs
+        return [m for m in msgs if check.check(m.get_msgbuf()) == signing.ACCEPTED]
 
     def _parse(self, data: bytes) -> tuple[list, bool]:
         parser = self._in
@@ -142,6 +153,16 @@ class MavlinkUdp:
         self.counters.messages += len(frames)
         msgs, raw_bad = self._parse(b"".join(raw)) if raw else ([], False)
         self.counters.garbage += bool(bad or raw_bad)
+        check = self.required_check
+        if check is not None:
+            kept = []
+            for f in frames:
+                if f.signed is None:
+                    check.counters.unsigned += 1
+                elif check.check(f.signed) == signing.ACCEPTED:
+                    kept.append(f)
+            frames = kept
+            msgs = self._signed_only(msgs)
         return frames, msgs
 
     def receive_datagrams(self, max_datagrams: int = 256) -> list[tuple[bytes, tuple]]:
@@ -227,23 +248,35 @@ class MavlinkUdp:
 
     # ------------------------------------------------------------------- send
     def set_signing(self, key: bytes | None, timestamp: int, link_id: int) -> None:
-        """Sign every frame sent through :meth:`pack` with ``key`` (None: stop signing),
-        time stamps from ``timestamp`` on (10 us units since 2015), as link ``link_id``."""
+        """Sign every frame sent (through :meth:`pack` and the lean :attr:`writer`) with
+        ``key`` (None: stop signing), time stamps from ``timestamp`` on (10 us units
+        since 2015), as link ``link_id``."""
         sig = self._out.signing
         sig.secret_key = key
         sig.sign_outgoing = key is not None
-        sig.link_id = link_id & 0xFF
-        sig.timestamp = max(sig.timestamp, int(timestamp)) if key is not None else 0
+        sig.link_id = self.writer.link_id = link_id & 0xFF
+        self.writer.key = key
+        stamp = max(self.writer.timestamp, int(timestamp)) if key is not None else 0
+        sig.timestamp = self.writer.timestamp = stamp
+
+    def sign_and_require(self, key: bytes, timestamp: int, link_id: int = 0) -> None:
+        """Sign every frame sent with ``key`` and take only frames signed with it and
+        fresh (a link between two trusted ends: the simulator link)."""
+        self.set_signing(key, timestamp, link_id)
+        self.required_check = signing.SignatureCheck(key, timestamp)
 
     def advance_signing(self, timestamp: int) -> None:
         """Move the outgoing signing time stamp up to ``timestamp`` (never back)."""
-        sig = self._out.signing
-        sig.timestamp = max(sig.timestamp, int(timestamp))
+        self.writer.timestamp = max(self.writer.timestamp, int(timestamp))
 
     def pack(self, msg) -> bytes:
+        # the lean writer and pymavlink share the sequence number and the signing
+        # time stamp of this link (a stream's time stamps must grow frame by frame)
         self._out.seq = self.writer.seq
+        self._out.signing.timestamp = self.writer.timestamp
         data = msg.pack(self._out)
         self.writer.seq = (self.writer.seq + 1) % 256
+        self.writer.timestamp = self._out.signing.timestamp
         return data
 
     def send(self, *messages) -> None:

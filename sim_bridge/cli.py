@@ -22,6 +22,7 @@ from autopilot.cli.common import (
     guarded,
     host_arg,
     is_loopback,
+    load_key_argument,
     port_arg,
     positive_arg,
     rotor_effectiveness_arg,
@@ -59,6 +60,10 @@ def _run_parser(sub) -> argparse.ArgumentParser:
                     help="listen on this address (default: sim_link.address of sitl.yaml)")
     ap.add_argument("--port", type=port_arg, metavar="N",
                     help="listen on this UDP port (default: sim_link.port of sitl.yaml)")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="sign the link with this MAVLink 2 signing key file ('passphrase "
+                         "TEXT' or 'key HEX') and take only signed frames (octo-autopilot "
+                         "--sim-signing-key with the same key)")
     ap.add_argument("--lockstep", action="store_true",
                     help="step one control period per actuator command (else real time)")
     ap.add_argument("--speedup", type=speedup_arg, metavar="X|max", default=UNSET,
@@ -110,7 +115,8 @@ def run_simulator(args, parser) -> int:
         sim = Simulator(params, sitl, scenario=scenario, seed=args.seed, bind=bind, port=port,
                         lockstep=args.lockstep, speedup=speedup, duration_s=args.duration,
                         stats_json=args.stats_json, start=args.start,
-                        rotor_effectiveness=dict(args.rotor_effectiveness))
+                        rotor_effectiveness=dict(args.rotor_effectiveness),
+                        signing_key=load_key_argument("--signing-key", args.signing_key))
     except ValueError as exc:
         print(f"error: --start: {exc}", file=sys.stderr, flush=True)
         return 2

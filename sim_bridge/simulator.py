@@ -106,9 +106,9 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot import failures, hil
+from autopilot import failures, hil, signing
 from autopilot.config import Params, SitlParams
-from autopilot.mavlink_codec import HIL_ACTUATOR_CONTROLS
+from autopilot.mavlink_codec import HIL_ACTUATOR_CONTROLS, resign_frames
 from autopilot.mavlink_udp import MavlinkUdp
 from autopilot.scenario import Scenario
 from autopilot.timing import poll_readable
@@ -170,7 +170,8 @@ class Simulator:
                  lockstep: bool = False, speedup: float | None = 1.0,
                  duration_s: float | None = None, stats_json: str | Path | None = None,
                  start: str | None = None, rotor_effectiveness: dict | None = None,
-                 clock_ns=time.monotonic_ns, sleep=time.sleep, out=None):
+                 clock_ns=time.monotonic_ns, sleep=time.sleep, out=None,
+                 signing_key: bytes | None = None):
         self.params = params
         self.sitl = sitl
         self.scenario = scenario
@@ -218,6 +219,8 @@ class Simulator:
                                 sitl.sim.port if port is None else port),
                                None, sitl.sim_system_id, sitl.sim_component_id, name="sim")
         self.counters = SimCounters()
+        if signing_key is not None:     # both ends sign, both take only signed frames
+            self.link.sign_and_require(signing_key, signing.timestamp_at(time.time()))
 
         # flight state
         self.stopped = False
@@ -324,6 +327,8 @@ class Simulator:
             self.send_state(now_ns)
             return
         self.counters.resends += 1
+        if self.link.writer.key is not None:      # signed: a fresh signature, not a replay
+            self.state_bytes = resign_frames(self.state_bytes, self.link.writer)
         self.link.send_bytes(self.state_bytes)
         self.last_send_ns = self.clock() if now_ns is None else now_ns
 
@@ -653,6 +658,8 @@ class Simulator:
         out["controller"] = (f"{self.controller[0]}:{self.controller[1]}"
                              if self.controller is not None else None)
         out["link"] = self.link.counters.as_dict()
+        if self.link.required_check is not None:
+            out["link"]["signing"] = self.link.required_check.counters.as_dict()
         return out
 
     def summary_line(self, stats: dict) -> str:

@@ -197,6 +197,8 @@ class Sitl:
             argv += ["--seed", str(a.seed)]
         if "--lockstep" in argv:
             argv += ["--speedup", a.speedup]
+        if a.sim_signing_key:
+            argv += ["--signing-key", a.sim_signing_key]
         return argv
 
     def relay_argv(self, stats: Path | None) -> list[str]:
@@ -245,6 +247,13 @@ class Sitl:
             argv += ["--param-file", self.args.param_file]
         if self.args.tlog_dir and not twin:
             argv += ["--tlog-dir", self.args.tlog_dir]
+        if self.args.signing_key:
+            argv += ["--signing-key", self.args.signing_key]
+        if self.args.signing_trusted_port is not None:
+            argv += ["--signing-trusted-port",
+                     str(self.args.signing_trusted_port + self.args.port_offset)]
+        if self.args.sim_signing_key:
+            argv += ["--sim-signing-key", self.args.sim_signing_key]
         return argv
 
     # ----------------------------------------------------------------- run
@@ -393,6 +402,14 @@ def main(argv=None) -> int:
                          "here (default: logs; '' for none)")
     ap.add_argument("--param-file", metavar="FILE",
                     help="keep the controller's MAVLink parameters in FILE across runs")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="the flight controller's MAVLink 2 signing key for its GCS links "
+                         "(octo-autopilot --signing-key)")
+    ap.add_argument("--signing-trusted-port", type=int, metavar="PORT",
+                    help="take SETUP_SIGNING on the GCS link with this local port "
+                         "(octo-autopilot --signing-trusted-port; before --port-offset)")
+    ap.add_argument("--sim-signing-key", metavar="FILE",
+                    help="sign the simulator link both ways with this key file")
     ap.add_argument("--sim-link-faults", type=sim_link_faults_arg, metavar="SPEC",
                     help="run the simulator link through octo-relay, impaired both ways: "
                          "SPEC is loss=P,dup=P,reorder=P[,delay_ms=D,jitter_ms=J,"

@@ -10,6 +10,7 @@ import pytest
 from conftest import free_udp_ports, start_autopilot, start_sim
 from pymavlink.dialects.v20 import ardupilotmega as M
 from test_commands import collect
+from test_sitl import free_port_offset
 
 from autopilot import signing
 from autopilot.mavlink_codec import split_frames
@@ -310,3 +311,97 @@ def test_a_signed_mission_upload_and_failure_injection_work(signed_vehicle):
                                          command=M.MAV_CMD_INJECT_FAILURE)]
     assert results[-1] == M.MAV_RESULT_ACCEPTED, results
     assert fc.wait_for("rotor 3 failed", 2.0), fc.output()
+
+
+# ------------------------------------------------------ the simulator link
+
+def test_the_lean_writer_signs_and_shares_its_stream_with_pymavlink():
+    from autopilot import hil
+    from autopilot.mavlink_codec import SIM_LINK_CODECS
+    link = MavlinkUdp(("127.0.0.1", 0), None, 1, 1)
+    link.set_signing(KEY, NOW, 0)
+    frames = [hil.actuator_controls_frame(link.writer, 5, (300.0,) * 8, 600.0, True, False),
+              link.pack(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)),
+              hil.actuator_controls_frame(link.writer, 6, (300.0,) * 8, 600.0, True, False)]
+    check = signing.SignatureCheck(KEY, NOW)
+    assert [check.check(f) for f in frames] == [signing.ACCEPTED] * 3
+    receiver = M.MAVLink(None)
+    receiver.signing.secret_key = KEY
+    assert receiver.decode(bytearray(frames[0])).get_type() == "HIL_ACTUATOR_CONTROLS"
+    decoded, raw, bad = split_frames(b"".join(frames), SIM_LINK_CODECS)
+    assert [f.signed for f in decoded] == [frames[0], frames[2]] and len(raw) == 1 and not bad
+    # a link that requires signatures keeps only the signed, fresh frames
+    taker = MavlinkUdp(("127.0.0.1", 0), None, 1, 25)
+    taker.required_check = signing.SignatureCheck(KEY, NOW)
+    got, _ = taker.parse_datagram_fast(frames[0], SIM_LINK_CODECS)
+    assert len(got) == 1
+    assert taker.parse_datagram_fast(frames[0], SIM_LINK_CODECS)[0] == []      # replayed
+    from autopilot.mavlink_codec import Mavlink2Writer
+    unsigned = hil.actuator_controls_frame(Mavlink2Writer(1, 1), 7, (0.0,) * 8, 600.0,
+                                           False, False)
+    assert taker.parse_datagram_fast(unsigned, SIM_LINK_CODECS)[0] == []
+    assert taker.required_check.counters.as_dict()["rejected"] == 2
+    for link_ in (link, taker):
+        link_.close()
+
+
+def test_a_signed_simulator_link_flies_and_an_unsigned_controller_is_ignored(procs, tmp_path):
+    from autopilot.flight_log import read_csv_log
+    key_file = tmp_path / "sim.key"
+    key_file.write_text("passphrase simulator link\n")
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    sim_stats, fc_stats, log = tmp_path / "sim.json", tmp_path / "fc.json", tmp_path / "fc.csv"
+    sim = start_sim(procs, sim_port, "--scenario", "sitl/hover", "--signing-key", str(key_file),
+                    "--stats-json", str(sim_stats))
+    fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, "--scenario", "sitl/hover",
+                         "--duration", "5", "--sim-signing-key", str(key_file),
+                         "--stats-json", str(fc_stats), "--log", str(log))
+    assert fc.p.wait(20) == 0, fc.output()
+    assert sim.stop() == 0
+    counters = json.loads(fc_stats.read_text())["sim_link"]["signing"]
+    assert counters["accepted"] > 1000 and counters["rejected"] == 0
+    assert json.loads(sim_stats.read_text())["link"]["signing"]["accepted"] > 1000
+    assert -read_csv_log(log)["z"][-1] == pytest.approx(2.0, abs=0.1)
+    # a simulator with a key does not listen to a controller without it
+    sim2_port, l2, r2 = free_udp_ports(3)
+    sim2 = start_sim(procs, sim2_port, "--scenario", "sitl/hover", "--signing-key",
+                     str(key_file), "--stats-json", str(sim_stats))
+    fc2 = start_autopilot(procs, sim2_port, l2, r2, "--scenario", "sitl/hover")
+    time.sleep(2.0)
+    assert "controller connected" not in sim2.output()
+    assert fc2.stop() == 0 and sim2.stop() == 0
+    assert json.loads(sim_stats.read_text())["link"]["signing"]["unsigned"] > 100
+
+
+def test_a_resent_datagram_gets_fresh_signatures():
+    from autopilot import hil
+    from autopilot.mavlink_codec import resign_frames
+    link = MavlinkUdp(("127.0.0.1", 0), None, 1, 25)
+    link.set_signing(KEY, NOW, 0)
+    data = hil.actuator_controls_frame(link.writer, 5, (1.0,) * 8, 600.0, True, True) + \
+        link.pack(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    again = resign_frames(data, link.writer)
+    assert len(again) == len(data) and again != data
+    check = signing.SignatureCheck(KEY, NOW)
+    frames = [f for d in (data, again) for f in split_frames(d, {})[1]]
+    assert [check.check(f) for f in frames] == [signing.ACCEPTED] * 4
+    link.close()
+
+
+def test_lockstep_on_a_signed_simulator_link_matches_the_unsigned_flight(tmp_path):
+    """Lockstep resends are signed again, so the signed lockstep flight is the same."""
+    from autopilot.flight_log import read_csv_log
+    key_file = tmp_path / "sim.key"
+    key_file.write_text("passphrase lockstep\n")
+    logs = []
+    for extra in ([], ["--sim-signing-key", str(key_file)]):
+        log = tmp_path / f"flight{len(logs)}.csv"
+        out = subprocess.run([sys.executable, "-m", "sim_bridge.sitl", "--scenario",
+                              "sitl/hover", "--lockstep", "--speedup", "max", "--no-twin",
+                              "--tlog-dir", "", "--port-offset",
+                              str(free_port_offset()), "--log", str(log), *extra],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stdout + out.stderr
+        logs.append(read_csv_log(log))
+    assert len(logs[0]["t"]) == len(logs[1]["t"])
+    assert max(abs(a - b) for a, b in zip(logs[0]["z"], logs[1]["z"])) < 1e-9

@@ -10,6 +10,7 @@ from autopilot.cli.common import (
     guarded,
     host_arg,
     host_port_arg,
+    load_key_argument,
     port_arg,
     positive_arg,
     warn_if_exposed,
@@ -84,7 +85,12 @@ def main(argv=None) -> int:
     ap.add_argument("--signing-strict", action="store_true",
                     help="with a key, drop unsigned read-only requests too (parameter and "
                          "mission reads); telemetry is sent either way")
+    ap.add_argument("--sim-signing-key", metavar="FILE",
+                    help="sign the simulator link with this key file (as --signing-key) and "
+                         "take only signed frames from the simulator (octo-sim --signing-key "
+                         "with the same key)")
     args = ap.parse_args(argv)
+    sim_key = load_key_argument("--sim-signing-key", args.sim_signing_key)
     sitl = load_sitl(args.params)
     scenario = load_scenario(args.scenario, args.params) if args.scenario else None
     if args.twin:
@@ -101,7 +107,7 @@ def main(argv=None) -> int:
                           param_file=args.param_file, tlog_dir=args.tlog_dir,
                           signing_key_file=args.signing_key,
                           signing_trusted_port=args.signing_trusted_port,
-                          signing_strict=args.signing_strict)
+                          signing_strict=args.signing_strict, sim_signing_key=sim_key)
     return fc.run()
 
 

@@ -9,6 +9,7 @@ import math
 import sys
 from pathlib import Path
 
+from autopilot import signing
 from autopilot.config import EXIT_CONFIG_ERROR, ConfigError
 
 
@@ -147,3 +148,14 @@ def host_port_arg(text: str) -> tuple[str, int]:
     """``HOST:PORT`` (or ``PORT`` on loopback)."""
     host, _, port = text.rpartition(":")
     return host_arg(host or "127.0.0.1"), port_arg(port)
+
+
+def load_key_argument(option: str, path: str | None) -> bytes | None:
+    """The signing key in the file an option names (None without one); an unusable file
+    is a :class:`ConfigError` naming the option, the file and the line."""
+    if path is None:
+        return None
+    try:
+        return signing.load_key_file(path)
+    except signing.KeyFileError as err:
+        raise ConfigError(option, "", str(err)) from None
