@@ -48,6 +48,20 @@ class LinkCounters:
                 "send_errors": self.send_errors, "oversized": self.oversized}
 
 
+def parse_alone(parser, data: bytes) -> list | None:
+    """What pymavlink's ``parser`` makes of ``data`` on its own: its state is reset first,
+    so nothing of an earlier datagram (a truncated frame) spills into this one.  None if
+    pymavlink raised (it does for some hostile bytes)."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+    try:
+        return parser.parse_buffer(data) or []
+    except Exception:
+        return None
+
+
 class MavlinkUdp:
     """Bound to ``local`` (host, port); sends to ``remote`` (host, port), or — when
     ``follow_sender`` — to whoever last sent a valid frame (as PX4's UDP links do)."""
@@ -93,13 +107,8 @@ class MavlinkUdp:
 
     def _parse(self, data: bytes) -> tuple[list, bool]:
         parser = self._in
-        parser.buf = bytearray()
-        parser.buf_index = 0
-        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
-        parser.have_prefix_error = False
-        try:
-            found = parser.parse_buffer(data) or []
-        except Exception:
+        found = parse_alone(parser, data)
+        if found is None:
             return [], True
         good = []
         bad = False

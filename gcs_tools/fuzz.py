@@ -124,6 +124,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from autopilot.config import load_params, load_sitl
 from autopilot.mavlink_codec import HIL_ACTUATOR_CONTROLS, SIM_LINK_CODECS, split_frames
+from autopilot.mavlink_udp import parse_alone
 from autopilot.parameter_spec import load_mavlink_parameters
 from autopilot.parameters import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, encode_value
 
@@ -387,15 +388,7 @@ class FuzzGenerator:
         return found
 
     def _pymavlink(self, data: bytes) -> list:
-        p = self._check
-        p.buf = bytearray()
-        p.buf_index = 0
-        p.expected_length = M.HEADER_LEN_V1 + 2
-        p.have_prefix_error = False
-        try:
-            msgs = p.parse_buffer(data) or []
-        except Exception:
-            return []
+        msgs = parse_alone(self._check, data) or []
         # a message of an id nobody knows cannot be acted on: not a frame to worry about
         return [(m.get_msgId(), m.get_srcSystem(), m.get_srcComponent(), m.get_seq(),
                  _norm(m.to_dict())) for m in msgs
