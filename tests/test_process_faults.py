@@ -188,3 +188,38 @@ def test_rows_written_before_the_loop_went_quiet_reach_the_disk(procs, tmp_path)
     # within a few periods of being sent)
     assert float(rows[-1].split(",")[0]) >= (disarm_sent - arm_sent) - 0.1
     gcs.close()
+
+
+def test_the_controller_killed_while_saving_leaves_a_whole_parameter_file(procs, tmp_path):
+    """A ground station sets parameters as fast as they are answered (each accepted set
+    is a save); the controller is killed at random moments: its file always loads, whole,
+    into a table, and holds one of the values set."""
+    from autopilot.config import load_params, load_sitl
+    from autopilot.parameters import ParameterTable
+    rng = __import__("random").Random(3)
+    param_file = tmp_path / "params.txt"
+    sim_port, gcs_local, gcs_remote = free_udp_ports(3)
+    start_sim(procs, sim_port)
+    values = [1.5 + 0.25 * i for i in range(8)]
+    seen = set()
+    for _ in range(4):
+        gcs = _gcs_link(gcs_local, gcs_remote)
+        fc = start_autopilot(procs, sim_port, gcs_local, gcs_remote, "--param-file",
+                             str(param_file))
+        assert fc.wait_for("simulator link up", 10.0), fc.output()
+        end = time.monotonic() + 0.5 + rng.random()
+        i = 0
+        while time.monotonic() < end:
+            gcs.send(M.MAVLink_param_set_message(1, 1, b"MPC_XY_CRUISE", values[i % 8],
+                                                 M.MAV_PARAM_TYPE_REAL32))
+            gcs.send(M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", values[i % 8],
+                                                 M.MAV_PARAM_TYPE_REAL32))
+            i += 1
+            time.sleep(0.002)
+        fc.stop(signal.SIGKILL)
+        gcs.close()
+        table = ParameterTable(load_params(), load_sitl())
+        table.load(param_file)                        # raises on a torn file
+        seen.add(table.get("MPC_XY_CRUISE"))
+        assert table.get("MPC_XY_CRUISE") in values and table.get("MIS_TAKEOFF_ALT") in values
+    assert len(seen) > 1
