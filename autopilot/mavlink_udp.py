@@ -174,20 +174,30 @@ class MavlinkUdp:
             msgs = self._signed_only(msgs)
         return frames, msgs
 
-    def receive_datagrams(self, max_datagrams: int = 256) -> list[tuple[bytes, tuple]]:
-        """Drain up to ``max_datagrams`` raw datagrams: a list of (bytes, sender address)."""
-        out = []
-        for _ in range(max_datagrams):
+    def _receive_one(self) -> tuple[bytes, tuple] | None:
+        """One datagram and its sender, counted; None when nothing is waiting.  An error
+        the socket reports for an earlier send (ICMP port unreachable, on Linux) is
+        skipped."""
+        while True:
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:    # e.g. ICMP port unreachable reported on Linux
+                return None
+            except OSError as exc:
                 if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
                     continue
                 raise
             self.counters.datagrams += 1
-            out.append((data, addr))
+            return data, addr
+
+    def receive_datagrams(self, max_datagrams: int = 256) -> list[tuple[bytes, tuple]]:
+        """Drain up to ``max_datagrams`` raw datagrams: a list of (bytes, sender address)."""
+        out = []
+        for _ in range(max_datagrams):
+            got = self._receive_one()
+            if got is None:
+                break
+            out.append(got)
         if self.tap is not None:
             for data, _ in out:
                 self.tap(data)
@@ -215,15 +225,10 @@ class MavlinkUdp:
         for _ in range(max_datagrams):
             if clock() >= deadline_ns:
                 return
-            try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
+            got = self._receive_one()
+            if got is None:
                 return
-            except OSError as exc:    # e.g. ICMP port unreachable reported on Linux
-                if exc.errno in (errno.ECONNREFUSED, errno.EAGAIN):
-                    continue
-                raise
-            self.counters.datagrams += 1
+            data, addr = got
             if self.tap is not None:
                 self.tap(data)
             if max_bytes is not None and len(data) > max_bytes:
