@@ -104,7 +104,10 @@ def test_health_is_honest_and_a_gps_loss_by_the_failure_plugin_lands(procs, tmp_
         gps = await wait_until(tel.gps_info, lambda g: g.fix_type == FixType.NO_GPS, 30.0,
                                "no GPS fix", ctx)
         await wait_until(tel.armed, lambda a: a is False, 180.0, "landed and disarmed", ctx)
-        assert await bounded(tel.landed_state(), 5.0, "landed") == LandedState.ON_GROUND
+        # EXTENDED_SYS_STATE streams at 1 Hz of wall time, apart from the HEARTBEAT
+        # that said disarmed: the next one says on the ground
+        await wait_until(tel.landed_state, lambda s: s == LandedState.ON_GROUND, 5.0,
+                         "on the ground", ctx)
 
     try:
         asyncio.run(asyncio.wait_for(fly(), 600.0))

@@ -136,7 +136,10 @@ def test_a_gps_loss_in_hover_lands_within_3_m_of_where_it_was_lost(ekf_vehicle):
            "the GPS reported lost")
     assert g.mode() == modes.LAND
     g.wait(lambda g: not g.armed(), 180.0, "landed and disarmed")
-    assert g.landed_state() == M.MAV_LANDED_STATE_ON_GROUND
+    # EXTENDED_SYS_STATE streams at 1 Hz of wall time, apart from the HEARTBEAT that
+    # said disarmed: the next one says on the ground
+    g.wait(lambda g: g.landed_state() == M.MAV_LANDED_STATE_ON_GROUND, 5.0,
+           "on the ground in EXTENDED_SYS_STATE")
     assert any(t == "landed" for t in g.texts())
     g.fc.stop()
     log = read_csv_log(g.log)
