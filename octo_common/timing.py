@@ -9,6 +9,7 @@ Must not: know what is scheduled.
 
 from __future__ import annotations
 
+import os
 import select
 import time
 
@@ -92,15 +93,19 @@ class DeadlineScheduler:
 def poll_readable(fds, spin_s: float, block_s: float, clock_ns=time.monotonic_ns) -> list:
     """The readable descriptors: polled without blocking for up to ``spin_s`` (waking a
     blocked process costs about a control step on a loaded machine), then a blocking
-    wait of at most ``block_s``."""
+    wait of at most ``block_s``.  Between two polls the process yields its CPU, so a
+    spin costs nothing to other processes that are ready to run on it (the peer of a
+    lockstep flight, when both share one CPU); on a CPU of its own the yield returns at
+    once."""
     if spin_s > 0.0:
         end = clock_ns() + int(spin_s * 1e9)
         while True:
             ready = select.select(fds, [], [], 0)[0]
-            if ready or clock_ns() >= end:
-                if ready:
-                    return ready
+            if ready:
+                return ready
+            if clock_ns() >= end:
                 break
+            os.sched_yield()
     try:
         return select.select(fds, [], [], block_s)[0]
     except InterruptedError:
