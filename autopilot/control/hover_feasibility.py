@@ -25,7 +25,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
 
 from autopilot.control.effectiveness import N_ROTORS, rotor_map
 from octo_common.vehicle import VehicleParams
@@ -55,6 +54,8 @@ class HoverFeasibility:
 
 
 def _yaw_extreme(A_eq, b_eq, yaw_row, bounds, sense: float) -> float | None:
+    from scipy.optimize import linprog    # here: importing it costs a process 0.4 s
+
     res = linprog(sense * yaw_row, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
     if res.status != 0:
         return None
