@@ -47,6 +47,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from octo_common import mavlink_codec as codec
+from octo_common.attitude import euler_to_quaternion, quaternion_to_euler
 from octo_common.sensor_samples import (
     ABS_PRESSURE_BIT,
     ACCEL_BITS,
@@ -91,25 +92,6 @@ def global_to_ned(home: Home, lat: float, lon: float, alt: float) -> tuple[float
     x = math.radians(lat - home.lat_deg) * EARTH_RADIUS_M
     y = math.radians(lon - home.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))
     return x, y, home.alt_m - alt
-
-
-# --------------------------------------------------------------- attitudes
-
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple:
-    """ZYX Euler angles to the body-to-NED quaternion (w, x, y, z)."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def quaternion_to_euler(q) -> tuple[float, float, float]:
-    w, x, y, z = q
-    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return phi, theta, psi
 
 
 # ------------------------------------------------------------- controls
@@ -281,7 +263,7 @@ def decode_state_fields(by_id: dict, home: Home) -> StateSample | None:
     else:
         x, y, z = global_to_ned(home, lat, lon, alt)
         vx, vy, vz = hsq["vx"] * 0.01, hsq["vy"] * 0.01, hsq["vz"] * 0.01
-    phi, theta, psi = quaternion_to_euler(quat)
+    phi, theta, psi = quaternion_to_euler(*quat)
     omega = None
     esc1 = by_id.get(codec.ESC_TELEMETRY_1_TO_4.id)
     esc2 = by_id.get(codec.ESC_TELEMETRY_5_TO_8.id)

@@ -51,6 +51,7 @@ from operator import mul
 
 import numpy as np
 
+from octo_common.attitude import euler_to_quaternion
 from octo_common.params import PlantParams
 from octo_common.scenario import FaultEvent
 from octo_common.vehicle import VehicleParams
@@ -327,13 +328,7 @@ class OctorotorPlant:
     def quaternion(self) -> tuple:
         """Attitude quaternion ``(w, x, y, z)`` of the ZYX Euler angles, body to NED."""
         _, _, _, phi, theta, psi = self._state[:6]
-        cr, sr = _cos(0.5 * phi), _sin(0.5 * phi)
-        cp, sp = _cos(0.5 * theta), _sin(0.5 * theta)
-        cy, sy = _cos(0.5 * psi), _sin(0.5 * psi)
-        return (cr * cp * cy + sr * sp * sy,
-                sr * cp * cy - cr * sp * sy,
-                cr * sp * cy + sr * cp * sy,
-                cr * cp * sy - sr * sp * cy)
+        return euler_to_quaternion(phi, theta, psi)
 
     # ------------------------------------------------------------- the model
 

@@ -21,32 +21,10 @@ from __future__ import annotations
 
 import math
 
+from octo_common.attitude import euler_to_quaternion, quaternion_to_euler
+
 #: Below this ``cos(theta)`` (theta beyond 70 degrees) the plant integrates a quaternion.
 TUMBLING_COS_THETA = math.cos(math.radians(70.0))
-
-_TWO_PI = 2.0 * math.pi
-
-
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple:
-    """ZYX Euler angles to the body-to-NED quaternion ``(w, x, y, z)``."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def quaternion_to_euler(qw: float, qx: float, qy: float, qz: float,
-                        near=(0.0, 0.0, 0.0)) -> tuple:
-    """ZYX Euler angles of a unit quaternion; ``phi`` and ``psi`` are shifted by whole turns
-    to lie nearest ``near`` (the plant's angles are not wrapped)."""
-    phi = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    sin_theta = 2.0 * (qw * qy - qz * qx)
-    theta = math.asin(-1.0 if sin_theta < -1.0 else (1.0 if sin_theta > 1.0 else sin_theta))
-    psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    phi += _TWO_PI * round((near[0] - phi) / _TWO_PI)
-    psi += _TWO_PI * round((near[2] - psi) / _TWO_PI)
-    return phi, theta, psi
 
 
 def _derivative(qw, qx, qy, qz, vx, vy, vz, p, q, r, forces, gust, consts):

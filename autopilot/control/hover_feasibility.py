@@ -54,7 +54,7 @@ class HoverFeasibility:
 
 
 def _yaw_extreme(A_eq, b_eq, yaw_row, bounds, sense: float) -> float | None:
-    from scipy.optimize import linprog    # here: importing it costs a process 0.4 s
+    from scipy.optimize import linprog  # here: importing it costs a process 0.4 s
 
     res = linprog(sense * yaw_row, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
     if res.status != 0:

@@ -79,7 +79,7 @@ def quadratic_optimal_surface(A_a: np.ndarray, B_a: np.ndarray, Q: np.ndarray
     Q22_inv = np.linalg.inv(Q22)
     A_hat = A11 - A12 @ Q22_inv @ Q12.T
     Q_hat = Q11 - Q12 @ Q22_inv @ Q12.T
-    import scipy.linalg       # here: a process that only imports this module skips it
+    import scipy.linalg  # here: a process that only imports this module skips it
 
     P = scipy.linalg.solve_continuous_are(A_hat, A12, Q_hat, Q22)
     M = Q22_inv @ (A12.T @ P + Q12.T)
