@@ -66,22 +66,27 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.flight_phases import (
+    IN_AIR,
+    IN_AIR_ABOVE_M,
+    ON_GROUND,
+    Brake,
+    Call,
+    Descend,
+    Follow,
+    Hold,
+    Idle,
+    Land,
+    Move,
+    Offboard,
+    Phase,
+    Takeoff,
+)
 from autopilot.mission import MissionItem
 from octo_common import hil, modes
 from octo_common.scenario import Reference
 
 M = mavlink
-ON_GROUND = M.MAV_LANDED_STATE_ON_GROUND
-IN_AIR = M.MAV_LANDED_STATE_IN_AIR
-TAKING_OFF = M.MAV_LANDED_STATE_TAKEOFF
-LANDING = M.MAV_LANDED_STATE_LANDING
-
-LAND_FAST_ABOVE_M = 5.0        # AUTO.LAND descends at MPC_Z_VEL_MAX_DN above this height
-TOUCHDOWN_STILL_S = 1.0        # still this long to declare touchdown ...
-TOUCHDOWN_SPEED = 0.15         # ... below this speed (m/s)
-TOUCHDOWN_RESISTED_M = 0.3     # ... with the demand this far below the vehicle
-LAND_FLOOR_M = 1.0             # the landing demand stops this far below home altitude
-IN_AIR_ABOVE_M = 0.5           # a takeoff is in the air above this height
 
 
 @dataclass(frozen=True)
@@ -129,328 +134,6 @@ class OffboardSetpoint:
     yaw_rate: float | None = None
 
 
-class Segment:
-    """A straight move of the demand from ``start`` to ``end`` beginning at ``t0``: a
-    trapezoidal speed profile (initial speed ``v0`` along the line, top speed ``v_max``,
-    acceleration ``accel``), ending at rest."""
-
-    def __init__(self, start, end, t0: float, v_max: float, accel: float, v0: float = 0.0):
-        self.start = tuple(float(v) for v in start)
-        self.end = tuple(float(v) for v in end)
-        self.t0 = t0
-        d = [e - s for s, e in zip(self.start, self.end)]
-        self.length = math.sqrt(sum(c * c for c in d))
-        self.u = tuple(c / self.length for c in d) if self.length > 1e-9 else (0.0, 0.0, 0.0)
-        a = accel
-        v0 = max(0.0, v0)
-        vp = max(v_max, v0)
-        a_dec = a
-        if self.length <= 1e-9:
-            vp = v0 = 0.0
-        elif (vp * vp - v0 * v0) / (2 * a) + vp * vp / (2 * a) > self.length:
-            vp = math.sqrt((2 * a * self.length + v0 * v0) / 2)
-            if vp < v0:                       # cannot stop in time at accel: brake harder
-                vp = v0
-                a_dec = v0 * v0 / (2 * self.length)
-        self._v0, self._vp, self._a, self._a_dec = v0, vp, a, a_dec
-        self._t1 = (vp - v0) / a
-        self._d1 = (vp * vp - v0 * v0) / (2 * a)
-        self._t3 = vp / a_dec if vp > 0 else 0.0
-        d3 = vp * vp / (2 * a_dec) if vp > 0 else 0.0
-        d2 = max(0.0, self.length - self._d1 - d3)
-        self._t2 = d2 / vp if vp > 0 else 0.0
-        self._d2 = d2
-        self.duration = self._t1 + self._t2 + self._t3
-
-    def progress(self, t: float) -> tuple[float, float, float]:
-        """Distance along the line, speed and acceleration at time ``t``."""
-        tau = t - self.t0
-        if tau <= 0.0:
-            return 0.0, self._v0, 0.0
-        if tau < self._t1:
-            return (self._v0 * tau + 0.5 * self._a * tau * tau, self._v0 + self._a * tau,
-                    self._a)
-        tau -= self._t1
-        if tau < self._t2:
-            return self._d1 + self._vp * tau, self._vp, 0.0
-        tau -= self._t2
-        if tau < self._t3:
-            s = self._d1 + self._d2 + self._vp * tau - 0.5 * self._a_dec * tau * tau
-            return min(s, self.length), max(0.0, self._vp - self._a_dec * tau), -self._a_dec
-        return self.length, 0.0, 0.0
-
-    def at(self, t: float) -> tuple[tuple, tuple, tuple, bool]:
-        """Position, velocity, acceleration and whether the segment is over, at ``t``."""
-        s, v, a = self.progress(t)
-        pos = tuple(p + s * u for p, u in zip(self.start, self.u))
-        return (pos, tuple(v * u for u in self.u), tuple(a * u for u in self.u),
-                t - self.t0 >= self.duration)
-
-
-def leg_speed(direction, params: NavParams, horizontal: float | None = None,
-              vertical_up: float | None = None) -> float:
-    """The speed along ``direction`` (unit NED vector) that keeps the horizontal part within
-    the cruise speed (or ``horizontal``) and the vertical part within the climb or descent
-    limit (or ``vertical_up`` for a climb)."""
-    h = math.hypot(direction[0], direction[1])
-    vz = direction[2]
-    limits = []
-    if h > 1e-9:
-        limits.append((horizontal or params.cruise_speed) / h)
-    if abs(vz) > 1e-9:
-        up = vertical_up or params.climb_speed
-        limits.append((up if vz < 0 else params.descent_speed) / abs(vz))
-    return min(limits) if limits else params.cruise_speed
-
-
-# ------------------------------------------------------------------- phases
-class _Phase:
-    """One step of a plan.  ``start`` is called once, when it becomes the active phase."""
-
-    flying = True          # False: motors stopped on the ground
-    done = False
-
-    def start(self, nav: Navigator, t: float, x) -> None:
-        pass
-
-    def step(self, nav: Navigator, t: float, x) -> Reference | None:
-        raise NotImplementedError
-
-
-class _Idle(_Phase):
-    flying = False
-
-    def step(self, nav, t, x):
-        return None
-
-
-class _Hold(_Phase):
-    """Hold the demand where it is (``duration`` None: for ever)."""
-
-    def __init__(self, duration: float | None = None, seq: int | None = None):
-        self.duration = duration
-        self.seq = seq
-
-    def start(self, nav, t, x):
-        self.t0 = t
-        self.point = nav.sp_position()
-
-    def step(self, nav, t, x):
-        if self.duration is not None and t - self.t0 >= self.duration:
-            self.done = True
-        return nav.demand(self.point, (0.0, 0.0, 0.0))
-
-
-class _Move(_Phase):
-    """Move the demand along a segment to ``target`` (NED; None components: keep), then
-    wait until the vehicle is within the acceptance radii when ``accept`` is set."""
-
-    def __init__(self, target, accept: tuple | None = None, speed: float | None = None,
-                 vertical_up: float | None = None, seq: int | None = None,
-                 psi: float | None = None):
-        self.target = target
-        self.accept = accept
-        self.speed = speed
-        self.vertical_up = vertical_up
-        self.seq = seq
-        self.psi = psi
-
-    def start(self, nav, t, x):
-        p = nav.sp_position()
-        end = tuple(p[i] if self.target[i] is None else self.target[i] for i in range(3))
-        seg = Segment(p, end, t, 1.0, 1.0)
-        v = leg_speed(seg.u, nav.params, self.speed or nav.cruise_speed, self.vertical_up)
-        self.segment = Segment(p, end, t, v, nav.params.accel)
-        if self.psi is not None:
-            nav.psi = self.psi
-
-    def step(self, nav, t, x):
-        pos, vel, acc, over = self.segment.at(t)
-        if over:
-            if self.accept is None:
-                self.done = True
-            else:
-                horizontal, vertical = self.accept
-                end = self.segment.end
-                self.done = (math.hypot(x[0] - end[0], x[1] - end[1]) <= horizontal
-                             and abs(x[2] - end[2]) <= vertical)
-        return nav.demand(pos, vel, acc)
-
-
-class _Brake(_Phase):
-    """Bring a moving demand to rest along its own direction at the acceleration limit."""
-
-    def start(self, nav, t, x):
-        p, v = nav.sp_position(), nav.sp_velocity()
-        speed = math.sqrt(sum(c * c for c in v))
-        if speed < 1e-6:
-            self.segment = None
-            return
-        stop = speed * speed / (2 * nav.params.accel)
-        end = tuple(pi + vi / speed * stop for pi, vi in zip(p, v))
-        self.segment = Segment(p, end, t, speed, nav.params.accel, v0=speed)
-
-    def step(self, nav, t, x):
-        if self.segment is None:
-            self.done = True
-            return nav.demand(nav.sp_position(), (0.0, 0.0, 0.0))
-        pos, vel, acc, over = self.segment.at(t)
-        self.done = over
-        return nav.demand(pos, vel, acc)
-
-
-class _Takeoff(_Phase):
-    """Climb vertically to ``z`` (NED) at the takeoff speed."""
-
-    def __init__(self, z: float, seq: int | None = None):
-        self.z = z
-        self.seq = seq
-
-    def start(self, nav, t, x):
-        p = nav.sp_position()
-        if nav.landed_state == ON_GROUND:
-            p = (x[0], x[1], x[2])           # from where the vehicle rests
-            nav.set_sp(p, (0.0, 0.0, 0.0))
-            nav.set_landed(TAKING_OFF)
-        self.move = _Move((p[0], p[1], self.z), accept=(math.inf, nav.params.altitude_radius),
-                          vertical_up=nav.params.takeoff_speed)
-        self.move.start(nav, t, x)
-
-    def step(self, nav, t, x):
-        ref = self.move.step(nav, t, x)
-        if nav.landed_state == TAKING_OFF and nav.height(x) > IN_AIR_ABOVE_M:
-            nav.set_landed(IN_AIR)
-        if self.move.done:
-            if nav.landed_state == TAKING_OFF:
-                nav.set_landed(IN_AIR)
-            self.done = True
-        return ref
-
-
-class _Land(_Phase):
-    """Descend until touchdown, then stop the motors."""
-
-    def __init__(self, seq: int | None = None):
-        self.seq = seq
-
-    def start(self, nav, t, x):
-        self.t_prev = t
-        self.still_since = None
-        self.touched = False
-        nav.set_landed(LANDING)
-
-    def step(self, nav, t, x):
-        if self.touched:
-            return None
-        dt = max(0.0, t - self.t_prev)
-        self.t_prev = t
-        p = list(nav.sp_position())
-        height = nav.height_of(p[2])
-        rate = nav.params.descent_speed if height > LAND_FAST_ABOVE_M else nav.params.land_speed
-        floor = nav.home[2] + LAND_FLOOR_M
-        p[2] = min(p[2] + rate * dt, floor)
-        vz = rate if p[2] < floor else 0.0
-        speed = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2)
-        resting = (p[2] - x[2] >= TOUCHDOWN_RESISTED_M or nav.height(x) <= 0.0)
-        if speed < TOUCHDOWN_SPEED and resting:
-            if self.still_since is None:
-                self.still_since = t
-            elif t - self.still_since >= TOUCHDOWN_STILL_S:
-                self.touched = self.done = True
-                nav.touchdown(t, x)
-                return None
-        else:
-            self.still_since = None
-        return nav.demand(tuple(p), (0.0, 0.0, vz))
-
-
-class _Descend(_Phase):
-    """Descend without a horizontal position (the module's docstring)."""
-
-    def start(self, nav, t, x):
-        self.t_prev = t
-        self.still_since = None
-        self.touched = False
-        self.z = x[2]                     # from where the vehicle is
-        nav.set_landed(LANDING)
-
-    def step(self, nav, t, x):
-        if self.touched:
-            return None
-        dt = max(0.0, t - self.t_prev)
-        self.t_prev = t
-        rate = nav.params.land_speed
-        floor = nav.home[2] + LAND_FLOOR_M
-        self.z = min(self.z + rate * dt, floor)
-        vz = rate if self.z < floor else 0.0
-        resting = (self.z - x[2] >= TOUCHDOWN_RESISTED_M or nav.height(x) <= 0.0)
-        if abs(x[8]) < TOUCHDOWN_SPEED and resting:
-            if self.still_since is None:
-                self.still_since = t
-            elif t - self.still_since >= TOUCHDOWN_STILL_S:
-                self.touched = self.done = True
-                nav.touchdown(t, x)
-                return None
-        else:
-            self.still_since = None
-        return nav.demand((x[0], x[1], self.z), (0.0, 0.0, vz))
-
-
-class _Follow(_Phase):
-    """ALTCTL: hold the altitude, damp the horizontal velocity (the horizontal demand is
-    where the vehicle is)."""
-
-    def start(self, nav, t, x):
-        self.z = nav.sp_position()[2]
-
-    def step(self, nav, t, x):
-        return nav.demand((x[0], x[1], self.z), (0.0, 0.0, 0.0))
-
-
-class _Offboard(_Phase):
-    def start(self, nav, t, x):
-        self.t_prev = t
-
-    def step(self, nav, t, x):
-        sp = nav.offboard
-        dt = max(0.0, t - self.t_prev)
-        self.t_prev = t
-        if sp is None or t - sp.t > nav.params.offboard_loss_s:
-            self.done = True
-            nav.offboard_lost(t, x)
-            return nav.demand(nav.sp_position(), (0.0, 0.0, 0.0))
-        if sp.yaw is not None:
-            nav.psi = sp.yaw
-        elif sp.yaw_rate is not None:
-            nav.psi += sp.yaw_rate * dt
-        vel = sp.velocity or (0.0, 0.0, 0.0)
-        if sp.position is not None:
-            pos = sp.position
-        else:
-            p = nav.sp_position()
-            pos = tuple(pi + vi * dt for pi, vi in zip(p, vel)) if sp.velocity else p
-        if nav.landed_state == ON_GROUND and pos[2] < x[2] - 0.1:
-            nav.set_landed(TAKING_OFF)
-        if nav.landed_state == TAKING_OFF and nav.height(x) > IN_AIR_ABOVE_M:
-            nav.set_landed(IN_AIR)
-        return nav.demand(pos, vel)
-
-
-class _Call(_Phase):
-    """Run ``fn(nav, t, x)`` once (a mission's DO item, the end of a plan)."""
-
-    def __init__(self, fn, seq: int | None = None):
-        self.fn = fn
-        self.seq = seq
-
-    def step(self, nav, t, x):
-        self.done = True
-        self.fn(nav, t, x)
-        return None if nav.landed_state == ON_GROUND else nav.demand(nav.sp_position(),
-                                                                     nav.sp_velocity())
-
-
-# --------------------------------------------------------------- navigator
 class Navigator:
     def __init__(self, params: NavParams, origin: hil.Home):
         self.params = params
@@ -461,8 +144,8 @@ class Navigator:
         self.psi = 0.0
         self._sp = (0.0, 0.0, 0.0)
         self._sp_vel = (0.0, 0.0, 0.0)
-        self.plan: deque[_Phase] = deque()
-        self.phase: _Phase | None = None
+        self.plan: deque[Phase] = deque()
+        self.phase: Phase | None = None
         self.mission: tuple[MissionItem, ...] = ()
         self.mission_seq = 0
         self.mission_state = M.MISSION_STATE_NOT_STARTED
@@ -554,42 +237,42 @@ class Navigator:
 
     # ----------------------------------------------------- plans per mode
     def _brake_then(self, *phases) -> list:
-        return [_Brake(), *phases]
+        return [Brake(), *phases]
 
     def _hold_plan(self) -> list:
         if self.landed_state == ON_GROUND:
-            return [_Idle()]
-        return self._brake_then(_Hold())
+            return [Idle()]
+        return self._brake_then(Hold())
 
     def _land_plan(self, seq: int | None = None) -> list:
         if self.landed_state == ON_GROUND:
-            return [_Idle()]
-        return self._brake_then(_Land(seq))
+            return [Idle()]
+        return self._brake_then(Land(seq))
 
     def _rtl_plan(self, x, seq: int | None = None) -> list:
         if self.landed_state == ON_GROUND:
-            return [_Idle()]
+            return [Idle()]
         home = self.home
         z_return = min(x[2], self.sp_position()[2], home[2] - self.params.rtl_alt)
-        return self._brake_then(_Move((None, None, z_return)),
-                                _Move((home[0], home[1], None)), _Land(seq))
+        return self._brake_then(Move((None, None, z_return)),
+                                Move((home[0], home[1], None)), Land(seq))
 
     def _takeoff_plan(self, z: float) -> list:
         if self.landed_state == ON_GROUND:
-            return [_Takeoff(z), _Call(lambda nav, t, x: nav._takeoff_done())]
-        return self._brake_then(_Move((None, None, z)),
-                                _Call(lambda nav, t, x: nav._takeoff_done()))
+            return [Takeoff(z), Call(lambda nav, t, x: nav._takeoff_done())]
+        return self._brake_then(Move((None, None, z)),
+                                Call(lambda nav, t, x: nav._takeoff_done()))
 
     def _takeoff_done(self) -> None:
         if self.mode == modes.TAKEOFF:
             self._switch(modes.LOITER, "takeoff complete")
-            self.plan = deque([_Hold()])
+            self.plan = deque([Hold()])
 
     def _mode_plan(self, mode: modes.FlightMode, x) -> list:
         if mode in (modes.POSCTL, modes.LOITER):
             return self._hold_plan()
         if mode == modes.ALTCTL:
-            return [_Idle()] if self.landed_state == ON_GROUND else self._brake_then(_Follow())
+            return [Idle()] if self.landed_state == ON_GROUND else self._brake_then(Follow())
         if mode == modes.TAKEOFF:
             return self._takeoff_plan(self.home[2] - self.params.takeoff_alt)
         if mode == modes.LAND:
@@ -597,7 +280,7 @@ class Navigator:
         if mode == modes.RTL:
             return self._rtl_plan(x)
         if mode == modes.OFFBOARD:
-            return [_Offboard()]
+            return [Offboard()]
         if mode == modes.MISSION:
             return self._mission_plan(self.mission_seq)
         raise ValueError(f"no plan for {mode.name}")
@@ -619,43 +302,43 @@ class Navigator:
             def change(nav, t, x, speed=item.param2):
                 nav.cruise_override = speed if speed > 0 else None
                 nav.emit("reached", seq)
-            return [_Call(change, seq)]
+            return [Call(change, seq)]
         if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return self._rtl_plan_from_mission(seq)
         north, east, down = self.to_ned(item)
-        reached = _Call(lambda nav, t, x: nav.emit("reached", seq), seq)
+        reached = Call(lambda nav, t, x: nav.emit("reached", seq), seq)
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
             if self.landed_state == ON_GROUND:
-                return [_Takeoff(down, seq), reached]
-            return [_Move((None, None, down), accept=(math.inf, p.altitude_radius), seq=seq),
+                return [Takeoff(down, seq), reached]
+            return [Move((None, None, down), accept=(math.inf, p.altitude_radius), seq=seq),
                     reached]
         if cmd == M.MAV_CMD_NAV_LAND:
-            return [_Move((north, east, None), seq=seq), _Land(seq), reached]
+            return [Move((north, east, None), seq=seq), Land(seq), reached]
         radius = item.param2 if (cmd == M.MAV_CMD_NAV_WAYPOINT and item.param2 > 0) \
             else p.acceptance_radius
         psi = math.radians(item.param4) if (cmd == M.MAV_CMD_NAV_WAYPOINT
                                              and math.isfinite(item.param4)) else None
         hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
-        phases = [_Move((north, east, down), accept=(radius, p.altitude_radius), seq=seq,
+        phases = [Move((north, east, down), accept=(radius, p.altitude_radius), seq=seq,
                         psi=psi), reached]
         if hold > 0:
-            phases.append(_Hold(hold, seq))
+            phases.append(Hold(hold, seq))
         return phases
 
     def _rtl_plan_from_mission(self, seq: int) -> list:
         def rtl(nav, t, x):
             nav.plan.extendleft(reversed(nav._rtl_plan(x, seq)[1:]))
-        return [_Call(rtl, seq), _Call(lambda nav, t, x: nav.emit("reached", seq), seq)]
+        return [Call(rtl, seq), Call(lambda nav, t, x: nav.emit("reached", seq), seq)]
 
     def _mission_plan(self, seq: int) -> list:
-        phases: list[_Phase] = []
+        phases: list[Phase] = []
         if self.landed_state == ON_GROUND:
             first = self.mission[seq] if seq < len(self.mission) else None
             if first is None or first.command != M.MAV_CMD_NAV_TAKEOFF:
-                phases.append(_Takeoff(self.home[2] - self.params.takeoff_alt))
+                phases.append(Takeoff(self.home[2] - self.params.takeoff_alt))
         else:
-            phases.append(_Brake())
-        phases.append(_Call(lambda nav, t, x: nav._next_item(seq)))
+            phases.append(Brake())
+        phases.append(Call(lambda nav, t, x: nav._next_item(seq)))
         return phases
 
     def _next_item(self, seq: int) -> None:
@@ -666,17 +349,17 @@ class Navigator:
         self.mission_state = M.MISSION_STATE_ACTIVE
         self.emit("current", seq)
         self.plan.extend(self._item_plan(self.mission[seq]))
-        self.plan.append(_Call(lambda nav, t, x: nav._next_item(seq + 1)))
+        self.plan.append(Call(lambda nav, t, x: nav._next_item(seq + 1)))
 
     def _mission_complete(self) -> None:
         self.mission_state = M.MISSION_STATE_COMPLETE
         self.emit("mission_complete")
         self.cruise_override = None
         if self.landed_state == ON_GROUND:
-            self.plan = deque([_Idle()])
+            self.plan = deque([Idle()])
         else:
             self._switch(modes.LOITER, "mission complete")
-            self.plan = deque([_Hold()])
+            self.plan = deque([Hold()])
 
     def set_mission(self, items: tuple, t: float, x) -> None:
         """A new mission (an upload or a clear).  Flying AUTO.MISSION, the vehicle holds."""
@@ -768,8 +451,8 @@ class Navigator:
         if not self.armed or self.landed_state == ON_GROUND:
             return "not flying"
         self._switch(modes.LAND, "land")
-        move = [_Move((target[0], target[1], None))] if target and target[0] is not None else []
-        self._set_plan(self._brake_then(*move, _Land()), t, x)
+        move = [Move((target[0], target[1], None))] if target and target[0] is not None else []
+        self._set_plan(self._brake_then(*move, Land()), t, x)
         return None
 
     def reposition(self, t: float, x, target, speed: float | None = None) -> str | None:
@@ -777,7 +460,7 @@ class Navigator:
         if not self.armed or self.landed_state == ON_GROUND:
             return "not flying"
         self._switch(modes.LOITER, "reposition")
-        self._set_plan(self._brake_then(_Move(target, speed=speed), _Hold()), t, x)
+        self._set_plan(self._brake_then(Move(target, speed=speed), Hold()), t, x)
         return None
 
     def start_mission(self, t: float, x, first: int = 0) -> str | None:
@@ -803,7 +486,7 @@ class Navigator:
         if self.armed and self.home is not None:
             self._switch(mode, why)
             if action == "descend":
-                plan = [_Idle()] if self.landed_state == ON_GROUND else [_Descend()]
+                plan = [Idle()] if self.landed_state == ON_GROUND else [Descend()]
             else:
                 plan = self._mode_plan(mode, x)
             self._set_plan(plan, t, x)
@@ -827,7 +510,7 @@ class Navigator:
             if self.phase is None:
                 self._advance(t, x)
                 if self.phase is None:
-                    self.plan.append(_Hold() if self.landed_state != ON_GROUND else _Idle())
+                    self.plan.append(Hold() if self.landed_state != ON_GROUND else Idle())
                     continue
             ref = self.phase.step(self, t, x)
             if not self.phase.done:

@@ -14,7 +14,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot import telemetry as tel
 from autopilot.estimator import Estimator
 from autopilot.failure_injection import FailureInjection
-from autopilot.navigator import IN_AIR, ON_GROUND, Navigator, nav_params_from
+from autopilot.flight_phases import IN_AIR, ON_GROUND
+from autopilot.navigator import Navigator, nav_params_from
 from autopilot.parameters import ParameterTable
 from autopilot.simulator_link import SimulatorLink
 from octo_common import failures, hil, modes

@@ -9,16 +9,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from autopilot.control.core import FlightCore
+from autopilot.flight_phases import IN_AIR, ON_GROUND, Segment, leg_speed
 from autopilot.mission import MissionItem
-from autopilot.navigator import (
-    IN_AIR,
-    ON_GROUND,
-    Navigator,
-    OffboardSetpoint,
-    Segment,
-    leg_speed,
-    nav_params_from,
-)
+from autopilot.navigator import Navigator, OffboardSetpoint, nav_params_from
 from autopilot.parameters import ParameterTable
 from octo_common import hil, modes
 from octo_common.params import load_params
