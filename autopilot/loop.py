@@ -185,10 +185,19 @@ class ControlLoop:
         m.status.tick()
 
     def _after_control(self) -> None:
-        """Steps 6-7."""
+        """Steps 6-7, each timed."""
+        clock = time.perf_counter_ns
+        phases = self.phases
+        t0 = clock()
         self._gcs_in()
+        t1 = clock()
         self._telemetry()
+        t2 = clock()
         self._logs()
+        t3 = clock()
+        phases["gcs_in"].add((t1 - t0) * 1e-3)
+        phases["telemetry"].add((t2 - t1) * 1e-3)
+        phases["logs"].add((t3 - t2) * 1e-3)
 
     def cycle(self) -> None:
         """One real-time period (after the wake), each step timed."""
@@ -205,24 +214,19 @@ class ControlLoop:
         else:
             m.sim_link.send_controls(ZERO_COMMAND, False)
         t2 = clock()
-        self._gcs_in()
-        t3 = clock()
-        self._telemetry()
-        t4 = clock()
-        self._logs()
-        t5 = clock()
         phases["simulator_in"].add((t1 - t0) * 1e-3)
         phases["control"].add((t2 - t1) * 1e-3)
-        phases["gcs_in"].add((t3 - t2) * 1e-3)
-        phases["telemetry"].add((t4 - t3) * 1e-3)
-        phases["logs"].add((t5 - t4) * 1e-3)
+        self._after_control()
 
     def lockstep_cycle(self) -> None:
-        """Serve one state (or a resend) from the simulator."""
+        """Serve one state (or a resend) from the simulator (the phases timed as in real
+        time, the simulator's input and the control only for a state)."""
         m = self.m
         t0 = time.monotonic_ns()
         s_before = m.sim_link.sample.time_usec if m.sim_link.sample is not None else None
-        if self._links():
+        fresh = self._links()
+        t1 = time.monotonic_ns()
+        if fresh:
             if m.sim_link.is_resend(s_before) \
                     and m.sim_link.answered_armed == m.commander.armed:
                 m.sim_link.answer_resend()
@@ -235,7 +239,10 @@ class ControlLoop:
                 self._control(True)
             else:
                 m.sim_link.send_controls(ZERO_COMMAND, False)
-            self.compute.add((time.monotonic_ns() - t0) * 1e-3)
+            t2 = time.monotonic_ns()
+            self.compute.add((t2 - t0) * 1e-3)
+            self.phases["simulator_in"].add((t1 - t0) * 1e-3)
+            self.phases["control"].add((t2 - t1) * 1e-3)
         self._after_control()
 
     # -------------------------------------------------------------- runners
@@ -322,8 +329,7 @@ class ControlLoop:
             "missed_by_host_stall": self.missed_by_host_stall if not self.lockstep else None,
             "host_stalls_late_us": self.host_stalls.summary() if not self.lockstep else None,
             "compute_cpu_us": self.compute_cpu.summary() if not self.lockstep else None,
-            "phases_us": {name: h.summary() for name, h in self.phases.items()}
-            if not self.lockstep else None,
+            "phases_us": {name: h.summary() for name, h in self.phases.items()},
             "state_to_command_us": self.state_to_command.summary()
             if not self.lockstep else None,
         }

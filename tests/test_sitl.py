@@ -82,9 +82,19 @@ def test_lockstep_flies_the_offline_trajectory(tmp_path):
     out = subprocess.run([sys.executable, "-m", "sim_bridge.sitl", "--scenario", str(scenario),
                           "--lockstep", "--speedup", "max", "--no-twin", "--port-offset",
                           str(off), "--log", str(tmp_path / "a.csv"), "--json",
-                          str(tmp_path / "m.json")],
+                          str(tmp_path / "m.json"), "--stats-json", str(tmp_path / "s.json")],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
+    # where a lockstep period goes: the simulator's input and the control step for every
+    # state served, the rest after the commands went out
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["mode"] == "lockstep"
+    phases = s["phases_us"]
+    assert phases["simulator_in"]["samples"] == phases["control"]["samples"] \
+        == s["compute_us"]["samples"] >= round(LOCKSTEP_COMPARED_S * 400)
+    assert all(phases[name]["samples"] >= phases["control"]["samples"]
+               for name in ("gcs_in", "telemetry", "logs"))
+    assert 0.0 < phases["control"]["p50_us"] <= s["compute_us"]["p50_us"]
     a = read_csv_log(tmp_path / "a.csv")
     b = fly(load_scenario(str(scenario)), load_params(profile="paper")).log
     assert len(a["t"]) == len(b["t"]) == round(LOCKSTEP_COMPARED_S * 400)

@@ -138,13 +138,15 @@ class EffectivenessWeightedAllocator:
             u = self._matrix @ nu[list(self._rows)]
         else:
             u = np.zeros(self.n_rotors)
-        if not np.all(np.isfinite(u)):
+        u_list = u.tolist()
+        if not all(map(math.isfinite, u_list)):
             # cannot happen with a guarded matrix and a finite demand; never fly NaN
             u = np.zeros(self.n_rotors)
+            u_list = u.tolist()
         lo, hi = self.u_min, self.u_max
         saturated = False
         omega = []
-        for ui, wi in zip(u.tolist(), key):
+        for ui, wi in zip(u_list, key):
             if ui < lo or ui > hi:
                 saturated = saturated or wi > 0.0
                 ui = lo if ui < lo else hi
