@@ -35,8 +35,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from autopilot.estimation.ekf import Ekf, EstimatorStatus
+from autopilot.estimation.ekf import Ekf
 from autopilot.estimation.params import EkfParams, load_estimator_params
+from autopilot.estimation.status import EstimatorStatus
 from octo_common.hil import Home, StateSample, ned_to_global
 from octo_common.params import Params
 from octo_common.sensor_samples import BaroSample, GpsSample, ImuSample, MagSample

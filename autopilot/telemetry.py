@@ -52,7 +52,7 @@ from types import MappingProxyType
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.battery import BatteryState
-from autopilot.estimation.ekf import EstimatorStatus
+from autopilot.estimation.status import EstimatorStatus
 from autopilot.estimator import SensorReport
 from octo_common.hil import N_ROTORS, RPM_PER_RAD_S, Home, euler_to_quaternion, ned_to_global
 

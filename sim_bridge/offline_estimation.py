@@ -23,8 +23,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from autopilot.estimation.ekf import Ekf, EstimatorStatus
+from autopilot.estimation.ekf import Ekf
 from autopilot.estimation.params import EstimatorParams, load_estimator_params
+from autopilot.estimation.status import EstimatorStatus
 from octo_common.hil import Home, as_transmitted
 from octo_common.params import Params
 from octo_common.sitl_config import load_sitl

@@ -13,6 +13,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from autopilot.estimation import ekf as E
+from autopilot.estimation import status as S
 from autopilot.estimation.params import load_estimator_params
 from octo_common.hil import Home
 from octo_common.params import load_params
@@ -94,10 +95,10 @@ def test_converges_from_rest_and_estimates_the_gyro_bias(converged):
     # the output rates are the gyro minus the estimated bias
     assert max(abs(r) for r in out[9:12]) < 0.02
     flags = status.flags
-    for bit in (E.ESTIMATOR_ATTITUDE, E.ESTIMATOR_VELOCITY_HORIZ, E.ESTIMATOR_POS_HORIZ_ABS,
-                E.ESTIMATOR_POS_VERT_ABS):
+    for bit in (S.ESTIMATOR_ATTITUDE, S.ESTIMATOR_VELOCITY_HORIZ, S.ESTIMATOR_POS_HORIZ_ABS,
+                S.ESTIMATOR_POS_VERT_ABS):
         assert flags & bit
-    assert not flags & (E.ESTIMATOR_GPS_GLITCH | E.ESTIMATOR_CONST_POS_MODE)
+    assert not flags & (S.ESTIMATOR_GPS_GLITCH | S.ESTIMATOR_CONST_POS_MODE)
     assert status.ahrs_healthy and status.prearm_message() is None
     assert status.pos_horiz_accuracy < 1.0 and status.vel_accuracy < 0.3
     assert not any(status.counters.values())
@@ -186,7 +187,7 @@ def test_rejects_a_100_m_gps_jump_and_counts_it(converged):
     assert jumped
     status = ekf.status()
     assert status.counters["gps_pos_rejected"] == 1
-    assert status.flags & E.ESTIMATOR_GPS_GLITCH
+    assert status.flags & S.ESTIMATOR_GPS_GLITCH
     assert abs(ekf.output()[0]) < 0.1
     # the test ratio the jump scored (a 100 m innovation against a metre of uncertainty),
     # once the fusions waiting for a free control period have run
@@ -236,7 +237,7 @@ def test_nan_fields_are_refused_and_counted(converged):
     out = ekf.output()
     assert all(math.isfinite(v) for v in out)
     assert max(abs(a) for a in out[3:6]) < math.radians(0.5) and abs(out[0]) < 0.1
-    assert ekf.status().flags & E.ESTIMATOR_ACCEL_ERROR
+    assert ekf.status().flags & S.ESTIMATOR_ACCEL_ERROR
 
 
 def test_time_going_backwards_is_refused_and_counted(converged):
@@ -273,12 +274,12 @@ def test_not_a_sample_raises_type_error(converged):
 
 def test_flag_values_are_mavlinks():
     from pymavlink.dialects.v20 import common as mavlink
-    assert E.ESTIMATOR_ATTITUDE == mavlink.ESTIMATOR_ATTITUDE
-    assert E.ESTIMATOR_POS_HORIZ_ABS == mavlink.ESTIMATOR_POS_HORIZ_ABS
-    assert E.ESTIMATOR_CONST_POS_MODE == mavlink.ESTIMATOR_CONST_POS_MODE
-    assert E.ESTIMATOR_GPS_GLITCH == mavlink.ESTIMATOR_GPS_GLITCH
-    assert E.ESTIMATOR_ACCEL_ERROR == mavlink.ESTIMATOR_ACCEL_ERROR
-    assert E.MAV_SYS_STATUS_AHRS == mavlink.MAV_SYS_STATUS_AHRS
+    assert S.ESTIMATOR_ATTITUDE == mavlink.ESTIMATOR_ATTITUDE
+    assert S.ESTIMATOR_POS_HORIZ_ABS == mavlink.ESTIMATOR_POS_HORIZ_ABS
+    assert S.ESTIMATOR_CONST_POS_MODE == mavlink.ESTIMATOR_CONST_POS_MODE
+    assert S.ESTIMATOR_GPS_GLITCH == mavlink.ESTIMATOR_GPS_GLITCH
+    assert S.ESTIMATOR_ACCEL_ERROR == mavlink.ESTIMATOR_ACCEL_ERROR
+    assert S.MAV_SYS_STATUS_AHRS == mavlink.MAV_SYS_STATUS_AHRS
 
 
 def test_heading_fusion_also_aligns(setup):
@@ -309,9 +310,9 @@ def test_gps_loss_is_flagged_and_gps_return_is_taken(converged):
     t = feed(ekf, suite, t, 2.0)
     status = ekf.status()
     assert not status.gps_aiding and "no GPS" in status.prearm_message()
-    assert status.flags & E.ESTIMATOR_CONST_POS_MODE
-    assert not status.flags & (E.ESTIMATOR_POS_HORIZ_ABS | E.ESTIMATOR_VELOCITY_HORIZ)
-    assert status.flags & E.ESTIMATOR_ATTITUDE and status.ahrs_healthy
+    assert status.flags & S.ESTIMATOR_CONST_POS_MODE
+    assert not status.flags & (S.ESTIMATOR_POS_HORIZ_ABS | S.ESTIMATOR_VELOCITY_HORIZ)
+    assert status.flags & S.ESTIMATOR_ATTITUDE and status.ahrs_healthy
     suite.inject(UNIT_GPS, FAILURE_OK)
     fused = ekf.fused["gps_pos"]
     feed(ekf, suite, t, 1.0)

@@ -91,7 +91,7 @@ def ekf_snapshot(snap, bad=None):
     """``snap`` as a vehicle flying on the EKF sees itself: a converged estimator and
     every sensor delivering (``bad``: that value in every number of the estimator's
     status and of the samples)."""
-    from autopilot.estimation.ekf import ESTIMATOR_ATTITUDE, EstimatorStatus
+    from autopilot.estimation.status import ESTIMATOR_ATTITUDE, EstimatorStatus
     from autopilot.estimator import SensorReport
     from octo_common.sensor_samples import BaroSample, GpsSample, ImuSample, MagSample
 

@@ -78,11 +78,34 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
 from autopilot.estimation.params import EkfParams
+from autopilot.estimation.rotations import (
+    inverse3,
+    quat_multiply_rotvec,
+    quat_to_rotation,
+    tilt_compensated_heading,
+    wrap,
+)
+from autopilot.estimation.status import (
+    COUNTER_NAMES,
+    ESTIMATOR_ACCEL_ERROR,
+    ESTIMATOR_ATTITUDE,
+    ESTIMATOR_CONST_POS_MODE,
+    ESTIMATOR_GPS_GLITCH,
+    ESTIMATOR_POS_HORIZ_ABS,
+    ESTIMATOR_POS_HORIZ_REL,
+    ESTIMATOR_POS_VERT_ABS,
+    ESTIMATOR_PRED_POS_HORIZ_ABS,
+    ESTIMATOR_PRED_POS_HORIZ_REL,
+    ESTIMATOR_VELOCITY_HORIZ,
+    ESTIMATOR_VELOCITY_VERT,
+    EstimatorStatus,
+)
+from autopilot.estimation.time_guard import TimeGuard
+from octo_common.attitude import euler_to_quaternion, quaternion_to_euler
 from octo_common.hil import Home, global_to_ned
 from octo_common.sensor_samples import (
     FIX_3D,
@@ -97,167 +120,9 @@ from octo_common.sensor_samples import (
 N_STATES = 16
 TH, VEL, POS, BG, BA, BB = 0, 3, 6, 9, 12, 15
 
-# MAVLink ESTIMATOR_STATUS_FLAGS
-ESTIMATOR_ATTITUDE = 1
-ESTIMATOR_VELOCITY_HORIZ = 2
-ESTIMATOR_VELOCITY_VERT = 4
-ESTIMATOR_POS_HORIZ_REL = 8
-ESTIMATOR_POS_HORIZ_ABS = 16
-ESTIMATOR_POS_VERT_ABS = 32
-ESTIMATOR_CONST_POS_MODE = 128
-ESTIMATOR_PRED_POS_HORIZ_REL = 256
-ESTIMATOR_PRED_POS_HORIZ_ABS = 512
-ESTIMATOR_GPS_GLITCH = 1024
-ESTIMATOR_ACCEL_ERROR = 2048
-#: MAVLink MAV_SYS_STATUS_SENSOR AHRS bit (SYS_STATUS onboard_control_sensors_*).
-MAV_SYS_STATUS_AHRS = 0x200000
-
 _EYE3 = np.eye(3)
-#: Samples in a row that must agree on a jumped time base before it is taken.
-TIME_RESYNC_SAMPLES = 5
 #: A GPS glitch or an IMU error stays flagged this long after the last one (s).
 FLAG_HOLD_S = 1.0
-
-COUNTER_NAMES = (
-    "imu_nan", "imu_time_rejected", "imu_gaps",
-    "mag_nan", "mag_time_rejected", "mag_rejected",
-    "baro_nan", "baro_time_rejected", "baro_rejected",
-    "gps_nan", "gps_time_rejected", "gps_quality_rejected",
-    "gps_pos_rejected", "gps_vel_rejected", "gps_resets",
-    "time_resyncs", "fusions_dropped",
-)
-
-
-@dataclass(frozen=True)
-class EstimatorStatus:
-    """A snapshot for telemetry and pre-arm checks."""
-
-    time_usec: int
-    aligned: bool
-    gps_aiding: bool
-    converged: bool
-    not_converged: tuple          # reasons, e.g. ("yaw std 3.1 deg > 2",)
-    flags: int                    # ESTIMATOR_STATUS_FLAGS
-    ahrs_healthy: bool            # SYS_STATUS MAV_SYS_STATUS_AHRS health
-    vel_ratio: float
-    pos_horiz_ratio: float
-    pos_vert_ratio: float
-    mag_ratio: float
-    baro_ratio: float
-    #: GPS position fused within ``gps_timeout_s`` and the horizontal position std within
-    #: ``converged_position_std_m``: good enough to hold a position
-    horizontal_position_ok: bool
-    pos_horiz_accuracy: float     # m (1 sigma, the larger horizontal axis)
-    pos_vert_accuracy: float      # m
-    vel_accuracy: float           # m/s
-    tilt_std_deg: float
-    yaw_std_deg: float
-    gyro_bias: tuple              # rad/s
-    accel_bias: tuple             # m/s^2
-    baro_offset_m: float
-    counters: dict
-
-    def prearm_message(self) -> str | None:
-        """``estimator not converged: ...`` or None when converged."""
-        if self.converged:
-            return None
-        return "estimator not converged: " + "; ".join(self.not_converged)
-
-
-class _TimeGuard:
-    """Accepts strictly increasing time stamps of one sensor; refuses one going
-    backwards or jumping further than ``max_jump_us`` ahead, unless
-    :data:`TIME_RESYNC_SAMPLES` in a row agree on the new time base."""
-
-    __slots__ = ("last", "max_jump", "_pending")
-
-    def __init__(self, max_jump_us: int):
-        self.last: int | None = None
-        self.max_jump = max_jump_us
-        self._pending: list = []
-
-    def accept(self, t: int) -> tuple[bool, bool]:
-        """(accepted, resynchronised)."""
-        last = self.last
-        if last is None or last < t <= last + self.max_jump:
-            self.last = t
-            self._pending.clear()
-            return True, False
-        pending = self._pending
-        if pending and not pending[-1] < t <= pending[-1] + self.max_jump:
-            pending.clear()
-        pending.append(t)
-        if len(pending) >= TIME_RESYNC_SAMPLES:
-            self.last = t
-            pending.clear()
-            return True, True
-        return False, False
-
-
-def _quat_to_rotation(w: float, x: float, y: float, z: float) -> list:
-    return [[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]]
-
-
-def _quat_multiply_rotvec(q: list, rx: float, ry: float, rz: float) -> list:
-    """``q (x) exp(r / 2)`` for a body-frame rotation vector ``r``, normalised."""
-    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if angle > 1e-12:
-        s = math.sin(0.5 * angle) / angle
-        dw, dx, dy, dz = math.cos(0.5 * angle), rx * s, ry * s, rz * s
-    else:
-        dw, dx, dy, dz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
-    w, x, y, z = q
-    nw = w * dw - x * dx - y * dy - z * dz
-    nx = w * dx + x * dw + y * dz - z * dy
-    ny = w * dy - x * dz + y * dw + z * dx
-    nz = w * dz + x * dy - y * dx + z * dw
-    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    return [nw * n, nx * n, ny * n, nz * n]
-
-
-def euler_to_quat(phi: float, theta: float, psi: float) -> list:
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
-
-
-def quat_to_euler(q) -> tuple:
-    w, x, y, z = q
-    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return phi, theta, psi
-
-
-def _inverse3(m: np.ndarray) -> np.ndarray:
-    """The inverse of a 3x3 symmetric positive definite matrix (cofactors)."""
-    (a, b, c), (_, e, f), (_, _, i) = m.tolist()
-    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
-    det = a * A + b * B + c * C
-    r = 1.0 / det
-    return np.array(((A * r, B * r, C * r),
-                     (B * r, (a * i - c * c) * r, (b * c - a * f) * r),
-                     (C * r, (b * c - a * f) * r, (a * e - b * b) * r)))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def tilt_compensated_heading(mx: float, my: float, mz: float, phi: float,
-                             theta: float) -> float:
-    """Magnetic heading (rad) of a body-frame field reading at roll ``phi``, pitch
-    ``theta``."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    x_level = ct * mx + st * sf * my + st * cf * mz
-    y_level = cf * my - sf * mz
-    return math.atan2(-y_level, x_level)
-
 
 class Ekf:
     """The filter.  ``gravity`` is the vehicle's g (m/s^2); ``origin`` the geodetic
@@ -292,7 +157,7 @@ class Ekf:
         self._rate_filter_hz = p.rate_filter_hz
         # time
         jump = round(p.max_time_jump_s * 1e6)
-        self._guards = {k: _TimeGuard(jump) for k in ("imu", "mag", "baro", "gps")}
+        self._guards = {k: TimeGuard(jump) for k in ("imu", "mag", "baro", "gps")}
         self.time_usec = 0
         # alignment
         self.aligned = False
@@ -416,7 +281,7 @@ class Ekf:
         phi = math.atan2(-fy, -fz)
         theta = math.atan2(fx, math.hypot(fy, fz))
         psi = self._mag_heading(self._last_mag, phi, theta)
-        self.q = euler_to_quat(phi, theta, psi)
+        self.q = list(euler_to_quaternion(phi, theta, psi))
         p = self.params
         var = np.zeros(N_STATES)
         var[TH:TH + 2] = math.radians(p.initial_tilt_std_deg) ** 2
@@ -432,7 +297,7 @@ class Ekf:
         self.aligned = True
 
     def _mag_heading(self, mag: tuple, phi: float, theta: float) -> float:
-        return _wrap(tilt_compensated_heading(*mag, phi, theta)
+        return wrap(tilt_compensated_heading(*mag, phi, theta)
                      + math.radians(self.params.mag_declination_deg))
 
     # ============================================================ prediction
@@ -444,7 +309,7 @@ class Ekf:
         wx, wy, wz = s.xgyro - bg[0], s.ygyro - bg[1], s.zgyro - bg[2]
         ax, ay, az = s.xacc - ba[0], s.yacc - ba[1], s.zacc - ba[2]
         self._update_rates(wx, wy, wz, dt)
-        R = _quat_to_rotation(*self.q)
+        R = quat_to_rotation(*self.q)
         # velocity and position (trapezoidal position)
         an = R[0][0] * ax + R[0][1] * ay + R[0][2] * az
         ae = R[1][0] * ax + R[1][1] * ay + R[1][2] * az
@@ -457,7 +322,7 @@ class Ekf:
         p[0] += 0.5 * (v0[0] + v[0]) * dt
         p[1] += 0.5 * (v0[1] + v[1]) * dt
         p[2] += 0.5 * (v0[2] + v[2]) * dt
-        self.q = _quat_multiply_rotvec(self.q, wx * dt, wy * dt, wz * dt)
+        self.q = quat_multiply_rotvec(self.q, wx * dt, wy * dt, wz * dt)
         # covariance: P <- Phi P Phi^T + Q.  The entries of Phi that change every step
         # (-[w x] dt, -R [a x] dt, -R dt) go in with one indexed assignment.
         if dt != self._phi_dt:
@@ -539,7 +404,7 @@ class Ekf:
         pht = P[:, lo:hi] @ H.T
         S = H @ pht[lo:hi]
         S.flat[::S.shape[0] + 1] += variance
-        K = pht @ _inverse3(S) if S.shape[0] == 3 else pht @ np.linalg.inv(S)
+        K = pht @ inverse3(S) if S.shape[0] == 3 else pht @ np.linalg.inv(S)
         y = innovation - H @ self._dx[lo:hi]
         self._dx += K @ y
         P -= K @ pht.T
@@ -555,7 +420,7 @@ class Ekf:
     def _inject(self) -> None:
         """Add the accumulated error-state correction to the nominal state."""
         dx = self._dx.tolist()
-        self.q = _quat_multiply_rotvec(self.q, dx[0], dx[1], dx[2])
+        self.q = quat_multiply_rotvec(self.q, dx[0], dx[1], dx[2])
         v, pos, bg, ba, cv, cp = self.v, self.pos, self.bg, self.ba, self._corr_v, self._corr_p
         for i in range(3):
             v[i] += dx[VEL + i]
@@ -594,9 +459,9 @@ class Ekf:
     def _fuse_mag(self, mag: tuple) -> bool:
         if self.params.mag_fusion == "3axis":
             return self._fuse_mag_3axis(mag)
-        phi, theta, psi = quat_to_euler(self.q)
+        phi, theta, psi = quaternion_to_euler(*self.q)
         measured = self._mag_heading(mag, phi, theta)
-        innovation = _wrap(measured - psi)
+        innovation = wrap(measured - psi)
         ct = math.cos(theta)
         if abs(ct) < 0.1:
             return False                     # heading undefined near vertical
@@ -616,7 +481,7 @@ class Ekf:
     def _fuse_mag_3axis(self, mag: tuple) -> bool:
         """The body-frame field against the Earth field rotated into the body:
         ``m_b = R^T m_ned``, ``d m_b / d theta = [m_b x]`` (body-frame attitude error)."""
-        R = _quat_to_rotation(*self.q)
+        R = quat_to_rotation(*self.q)
         f = self._field_ned
         pred = [R[0][i] * f[0] + R[1][i] * f[1] + R[2][i] * f[2] for i in range(3)]
         mx, my, mz = pred
@@ -799,7 +664,7 @@ class Ekf:
 
     def output(self) -> tuple:
         """``(x, y, z, phi, theta, psi, vx, vy, vz, p, q, r)`` at the last IMU sample."""
-        phi, theta, psi = quat_to_euler(self.q)
+        phi, theta, psi = quaternion_to_euler(*self.q)
         return (self.pos[0], self.pos[1], self.pos[2], phi, theta, psi,
                 self.v[0], self.v[1], self.v[2], *self._rates)
 
