@@ -182,3 +182,14 @@ def shared_vehicle(_shared_vehicle):
         pass
     yield gcs
     assert gcs.autopilot.p.poll() is None, gcs.autopilot.output()
+
+
+#: Bounds of a binomial count that a correct implementation leaves with probability
+#: 1e-6 (two-sided): tight enough to catch a wrong rate, never flaky.
+BINOMIAL_ALPHA = 1e-6
+
+
+def binomial_bounds(n: int, p: float) -> tuple[float, float]:
+    from scipy import stats
+
+    return stats.binom.interval(1.0 - BINOMIAL_ALPHA, n, p)
