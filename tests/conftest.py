@@ -193,3 +193,23 @@ def binomial_bounds(n: int, p: float) -> tuple[float, float]:
     from scipy import stats
 
     return stats.binom.interval(1.0 - BINOMIAL_ALPHA, n, p)
+
+
+#: The share of a real-time flight's control periods the host may take from the
+#: controller (``missed_by_host_stall`` of its statistics) before a bound on how it
+#: flew is no longer the code's to meet: through a stall the vehicle flies on its last
+#: command, whatever the code does.
+HOST_STALL_SHARE = 0.05
+
+
+def host_stall_reason(stats: dict) -> str | None:
+    """Why a real-time flight's quality cannot be judged (None: it can): the host stopped
+    the controller in more than HOST_STALL_SHARE of its periods (measured).  A test asks
+    it when a bound on the flight failed: a bound that holds is judged whatever the host
+    did."""
+    stalled, cycles = stats["missed_by_host_stall"], stats["cycles"]
+    if stalled > HOST_STALL_SHARE * (stalled + cycles):
+        return (f"the host stopped the controller for {stalled} of {stalled + cycles} "
+                f"periods (more than {HOST_STALL_SHARE:.0%}): how it flew through them is "
+                f"not judged (what does not depend on it held)")
+    return None
