@@ -104,6 +104,8 @@ class Commander:
         self.mission_progress: Callable[[str, int | None], None] = lambda kind, value: None
         self.armed = False
         self.finished = False
+        #: The vehicle time (s since arming) of the period that finished the flight.
+        self.finished_at_s: float | None = None
         self.aborted: str | None = None
         self.arm_usec = 0
         self.hold = Reference(0.0, 0.0, 0.0, 0.0)
@@ -185,6 +187,7 @@ class Commander:
         self.flight_logs.close_tlog()
 
     def finish(self, why: str = "") -> None:
+        self.finished_at_s = self.vehicle_time() if self.sim_link.sample is not None else None
         self.armed = False
         self.finished = True
         self.sim_link.send_controls(ZERO_COMMAND, False)

@@ -275,6 +275,7 @@ class FlightController:
             "param_sets": dict(self.param_server.sets),
             "log_rows_dropped": self.control.log_rows_dropped,
             "finished": self.commander.finished,
+            "finished_at_s": self.commander.finished_at_s,
             "aborted": self.commander.aborted,
         }
 

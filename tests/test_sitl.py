@@ -52,12 +52,16 @@ def test_hover_through_two_processes(procs, tmp_path):
     assert "armed, flying sitl/hover" in fc.output()
     assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT"} <= seen
     data = read_csv_log(log)
-    assert data["t"][-1] == pytest.approx(6.0 - 0.0025, abs=0.003)
+    s = json.loads(stats.read_text())
+    assert s["mode"] == "realtime" and s["finished"] is True
+    # the flight ended at its duration, and the log holds every period flown before it
+    # (how far the last logged state is from 6 s is the host's timing, not the log's)
+    assert s["finished_at_s"] >= 6.0 - 1e-9
+    assert len(data["t"]) == s["armed_cycles"] and s["log_rows_dropped"] == 0
+    assert np.all(np.diff(data["t"]) >= 0.0) and data["t"][-1] < s["finished_at_s"]
     # climbed at 1 m/s to 2 m and holds it
     assert -data["z"][-1] == pytest.approx(2.0, abs=0.05)
     assert np.max(np.abs(data["x"])) < 0.05 and np.max(np.abs(data["y"])) < 0.05
-    s = json.loads(stats.read_text())
-    assert s["mode"] == "realtime" and s["finished"] is True
     assert s["period_error_us"]["p99_us"] is not None and s["compute_us"]["p99_us"] is not None
     assert s["sim_link"]["states"] > 1000
     gcs.close()
