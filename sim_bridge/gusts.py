@@ -83,10 +83,16 @@ class GustGenerator:
             self._load(chunk_index)
         return self._chunk[j]
 
-    def _load(self, chunk_index: int) -> None:
+    def chunk(self, chunk_index: int) -> np.ndarray:
+        """Samples ``chunk_index * CHUNK_SIZE`` .. of the sequence, ``(CHUNK_SIZE, 3)``
+        (zeros when the gusts are off)."""
         if chunk_index < 0:
             raise ValueError("gusts are defined for t >= 0 only")
+        if not self._active:
+            return np.zeros((CHUNK_SIZE, 3))
         rng = np.random.default_rng([self.seed, GUST_STREAM, chunk_index])
-        values = rng.standard_normal((CHUNK_SIZE, 3)) * self.std
-        self._chunk = [tuple(row) for row in values.tolist()]
+        return rng.standard_normal((CHUNK_SIZE, 3)) * self.std
+
+    def _load(self, chunk_index: int) -> None:
+        self._chunk = [tuple(row) for row in self.chunk(chunk_index).tolist()]
         self._chunk_index = chunk_index

@@ -69,6 +69,133 @@ _cos = math.cos
 _exp = math.exp
 
 
+def rk4_substep(x, y, z, phi, th, psi, vx, vy, vz, p, q, r, s1, s2, s4, wp, wq, wr,
+                h, hh, h6, h2_6, consts, sin=_sin, cos=_cos):
+    """One classical RK4 substep of length ``h`` of the body equations (SPEC §4),
+    unrolled: the rotor forces ``s1``, ``s2``, ``s4`` at the substep's start, middle and
+    end (:meth:`OctorotorPlant._forces`' tuples), the gust ``wp, wq, wr`` held over it,
+    ``hh = h / 2``, ``h6 = h / 6``, ``h2_6 = h^2 / 6``, ``consts`` ``(g, c_p, c_q, c_r,
+    k_r)``.  Returns the 12 state values at its end.
+
+    Written on plain arithmetic so that the same expressions integrate one flight on
+    Python floats (``sin``, ``cos``: :mod:`math`'s) and a batch of flights on numpy arrays
+    (:mod:`sim_bridge.batch.plant`, with numpy's)."""
+    g, c_p, c_q, c_r, k_r = consts
+    ft1, fp1, fq1, fr1, gp1, gq1 = s1
+    ft2, fp2, fq2, fr2, gp2, gq2 = s2
+    ft4, fp4, fq4, fr4, gp4, gq4 = s4
+    # k1 at (phi, th, psi, p, q, r)
+    sf = sin(phi)
+    cf = cos(phi)
+    st = sin(th)
+    ct = cos(th)
+    ss = sin(psi)
+    cs = cos(psi)
+    a = cf * st
+    ax1 = -ft1 * (a * cs + sf * ss)
+    ay1 = -ft1 * (a * ss - sf * cs)
+    az1 = g - ft1 * cf * ct
+    w = q * sf + r * cf
+    dpsi1 = w / ct
+    dphi1 = p + dpsi1 * st
+    dth1 = q * cf - r * sf
+    dp1 = q * (c_p * r - gp1) + fp1 + wp
+    dq1 = p * (c_q * r + gq1) + fq1 + wq
+    dr1 = c_r * p * q + fr1 + wr - k_r * r
+
+    # k2 at the midpoint along k1
+    phi_ = phi + hh * dphi1
+    th_ = th + hh * dth1
+    psi_ = psi + hh * dpsi1
+    p_ = p + hh * dp1
+    q_ = q + hh * dq1
+    r_ = r + hh * dr1
+    sf = sin(phi_)
+    cf = cos(phi_)
+    st = sin(th_)
+    ct = cos(th_)
+    ss = sin(psi_)
+    cs = cos(psi_)
+    a = cf * st
+    ax2 = -ft2 * (a * cs + sf * ss)
+    ay2 = -ft2 * (a * ss - sf * cs)
+    az2 = g - ft2 * cf * ct
+    w = q_ * sf + r_ * cf
+    dpsi2 = w / ct
+    dphi2 = p_ + dpsi2 * st
+    dth2 = q_ * cf - r_ * sf
+    dp2 = q_ * (c_p * r_ - gp2) + fp2 + wp
+    dq2 = p_ * (c_q * r_ + gq2) + fq2 + wq
+    dr2 = c_r * p_ * q_ + fr2 + wr - k_r * r_
+
+    # k3 at the midpoint along k2
+    phi_ = phi + hh * dphi2
+    th_ = th + hh * dth2
+    psi_ = psi + hh * dpsi2
+    p_ = p + hh * dp2
+    q_ = q + hh * dq2
+    r_ = r + hh * dr2
+    sf = sin(phi_)
+    cf = cos(phi_)
+    st = sin(th_)
+    ct = cos(th_)
+    ss = sin(psi_)
+    cs = cos(psi_)
+    a = cf * st
+    ax3 = -ft2 * (a * cs + sf * ss)
+    ay3 = -ft2 * (a * ss - sf * cs)
+    az3 = g - ft2 * cf * ct
+    w = q_ * sf + r_ * cf
+    dpsi3 = w / ct
+    dphi3 = p_ + dpsi3 * st
+    dth3 = q_ * cf - r_ * sf
+    dp3 = q_ * (c_p * r_ - gp2) + fp2 + wp
+    dq3 = p_ * (c_q * r_ + gq2) + fq2 + wq
+    dr3 = c_r * p_ * q_ + fr2 + wr - k_r * r_
+
+    # k4 at the end along k3
+    phi_ = phi + h * dphi3
+    th_ = th + h * dth3
+    psi_ = psi + h * dpsi3
+    p_ = p + h * dp3
+    q_ = q + h * dq3
+    r_ = r + h * dr3
+    sf = sin(phi_)
+    cf = cos(phi_)
+    st = sin(th_)
+    ct = cos(th_)
+    ss = sin(psi_)
+    cs = cos(psi_)
+    a = cf * st
+    ax4 = -ft4 * (a * cs + sf * ss)
+    ay4 = -ft4 * (a * ss - sf * cs)
+    az4 = g - ft4 * cf * ct
+    w = q_ * sf + r_ * cf
+    dpsi4 = w / ct
+    dphi4 = p_ + dpsi4 * st
+    dth4 = q_ * cf - r_ * sf
+    dp4 = q_ * (c_p * r_ - gp4) + fp4 + wp
+    dq4 = p_ * (c_q * r_ + gq4) + fq4 + wq
+    dr4 = c_r * p_ * q_ + fr4 + wr - k_r * r_
+
+    # Position stages are v + c h a_k, so the position update needs
+    # only the velocity stages: x + h v + h^2/6 (a1 + a2 + a3).
+    x += h * vx + h2_6 * (ax1 + ax2 + ax3)
+    y += h * vy + h2_6 * (ay1 + ay2 + ay3)
+    z += h * vz + h2_6 * (az1 + az2 + az3)
+    vx += h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4)
+    vy += h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4)
+    vz += h6 * (az1 + 2.0 * (az2 + az3) + az4)
+    phi += h6 * (dphi1 + 2.0 * (dphi2 + dphi3) + dphi4)
+    th += h6 * (dth1 + 2.0 * (dth2 + dth3) + dth4)
+    psi += h6 * (dpsi1 + 2.0 * (dpsi2 + dpsi3) + dpsi4)
+    p += h6 * (dp1 + 2.0 * (dp2 + dp3) + dp4)
+    q += h6 * (dq1 + 2.0 * (dq2 + dq3) + dq4)
+    r += h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4)
+
+    return (x, y, z, phi, th, psi, vx, vy, vz, p, q, r)
+
+
 class OctorotorPlant:
     """The octorotor of SPEC §4 with rotor faults (eq. 13), motor lag and gusts.
 
@@ -137,6 +264,7 @@ class OctorotorPlant:
         self._j_p = jr / ixx          # gp = Jr Omega_r / Ixx
         self._j_q = jr / iyy          # gq = Jr Omega_r / Iyy
         self._k_r = float(vehicle.yaw_damping) / izz    # yaw damping k_r / Izz
+        self._body_consts = (self._g, self._c_p, self._c_q, self._c_r, self._k_r)
 
         # ---- disturbances and sensors
         gp = plant.gusts
@@ -471,9 +599,7 @@ class OctorotorPlant:
         self._f_end = stage[-1]
 
         # ---- body: classical RK4, unrolled (SPEC §4)
-        g = self._g
-        c_p, c_q, c_r = self._c_p, self._c_q, self._c_r
-        k_r = self._k_r
+        consts = self._body_consts
         ground = self._ground
         on_ground = self._on_ground
         gust_on = self._gust_on
@@ -484,128 +610,18 @@ class OctorotorPlant:
         impact = None
         if _cos(th) < TUMBLING_COS_THETA:
             state, on_ground, impact = advance_tumbling(
-                self._state, stage, plan, t0, (g, c_p, c_q, c_r, k_r),
+                self._state, stage, plan, t0, consts,
                 gust if gust_on else None, ground, on_ground)
             self._commit(state, on_ground, impact, t0 + dt, before)
             return
         k = 0
         for j in range(n):
-            ft1, fp1, fq1, fr1, gp1, gq1 = stage[k]
-            ft2, fp2, fq2, fr2, gp2, gq2 = stage[k + 1]
-            ft4, fp4, fq4, fr4, gp4, gq4 = stage[k + 2]
-            k += 2
             if gust_on:
                 wp, wq, wr = gust(t0 + offsets[j])
-
-            # k1 at (phi, th, psi, p, q, r)
-            sf = _sin(phi)
-            cf = _cos(phi)
-            st = _sin(th)
-            ct = _cos(th)
-            ss = _sin(psi)
-            cs = _cos(psi)
-            a = cf * st
-            ax1 = -ft1 * (a * cs + sf * ss)
-            ay1 = -ft1 * (a * ss - sf * cs)
-            az1 = g - ft1 * cf * ct
-            w = q * sf + r * cf
-            dpsi1 = w / ct
-            dphi1 = p + dpsi1 * st
-            dth1 = q * cf - r * sf
-            dp1 = q * (c_p * r - gp1) + fp1 + wp
-            dq1 = p * (c_q * r + gq1) + fq1 + wq
-            dr1 = c_r * p * q + fr1 + wr - k_r * r
-
-            # k2 at the midpoint along k1
-            phi_ = phi + hh * dphi1
-            th_ = th + hh * dth1
-            psi_ = psi + hh * dpsi1
-            p_ = p + hh * dp1
-            q_ = q + hh * dq1
-            r_ = r + hh * dr1
-            sf = _sin(phi_)
-            cf = _cos(phi_)
-            st = _sin(th_)
-            ct = _cos(th_)
-            ss = _sin(psi_)
-            cs = _cos(psi_)
-            a = cf * st
-            ax2 = -ft2 * (a * cs + sf * ss)
-            ay2 = -ft2 * (a * ss - sf * cs)
-            az2 = g - ft2 * cf * ct
-            w = q_ * sf + r_ * cf
-            dpsi2 = w / ct
-            dphi2 = p_ + dpsi2 * st
-            dth2 = q_ * cf - r_ * sf
-            dp2 = q_ * (c_p * r_ - gp2) + fp2 + wp
-            dq2 = p_ * (c_q * r_ + gq2) + fq2 + wq
-            dr2 = c_r * p_ * q_ + fr2 + wr - k_r * r_
-
-            # k3 at the midpoint along k2
-            phi_ = phi + hh * dphi2
-            th_ = th + hh * dth2
-            psi_ = psi + hh * dpsi2
-            p_ = p + hh * dp2
-            q_ = q + hh * dq2
-            r_ = r + hh * dr2
-            sf = _sin(phi_)
-            cf = _cos(phi_)
-            st = _sin(th_)
-            ct = _cos(th_)
-            ss = _sin(psi_)
-            cs = _cos(psi_)
-            a = cf * st
-            ax3 = -ft2 * (a * cs + sf * ss)
-            ay3 = -ft2 * (a * ss - sf * cs)
-            az3 = g - ft2 * cf * ct
-            w = q_ * sf + r_ * cf
-            dpsi3 = w / ct
-            dphi3 = p_ + dpsi3 * st
-            dth3 = q_ * cf - r_ * sf
-            dp3 = q_ * (c_p * r_ - gp2) + fp2 + wp
-            dq3 = p_ * (c_q * r_ + gq2) + fq2 + wq
-            dr3 = c_r * p_ * q_ + fr2 + wr - k_r * r_
-
-            # k4 at the end along k3
-            phi_ = phi + h * dphi3
-            th_ = th + h * dth3
-            psi_ = psi + h * dpsi3
-            p_ = p + h * dp3
-            q_ = q + h * dq3
-            r_ = r + h * dr3
-            sf = _sin(phi_)
-            cf = _cos(phi_)
-            st = _sin(th_)
-            ct = _cos(th_)
-            ss = _sin(psi_)
-            cs = _cos(psi_)
-            a = cf * st
-            ax4 = -ft4 * (a * cs + sf * ss)
-            ay4 = -ft4 * (a * ss - sf * cs)
-            az4 = g - ft4 * cf * ct
-            w = q_ * sf + r_ * cf
-            dpsi4 = w / ct
-            dphi4 = p_ + dpsi4 * st
-            dth4 = q_ * cf - r_ * sf
-            dp4 = q_ * (c_p * r_ - gp4) + fp4 + wp
-            dq4 = p_ * (c_q * r_ + gq4) + fq4 + wq
-            dr4 = c_r * p_ * q_ + fr4 + wr - k_r * r_
-
-            # Position stages are v + c h a_k, so the position update needs
-            # only the velocity stages: x + h v + h^2/6 (a1 + a2 + a3).
-            x += h * vx + h2_6 * (ax1 + ax2 + ax3)
-            y += h * vy + h2_6 * (ay1 + ay2 + ay3)
-            z += h * vz + h2_6 * (az1 + az2 + az3)
-            vx += h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4)
-            vy += h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4)
-            vz += h6 * (az1 + 2.0 * (az2 + az3) + az4)
-            phi += h6 * (dphi1 + 2.0 * (dphi2 + dphi3) + dphi4)
-            th += h6 * (dth1 + 2.0 * (dth2 + dth3) + dth4)
-            psi += h6 * (dpsi1 + 2.0 * (dpsi2 + dpsi3) + dpsi4)
-            p += h6 * (dp1 + 2.0 * (dp2 + dp3) + dp4)
-            q += h6 * (dq1 + 2.0 * (dq2 + dq3) + dq4)
-            r += h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4)
-
+            (x, y, z, phi, th, psi, vx, vy, vz, p, q, r) = rk4_substep(
+                x, y, z, phi, th, psi, vx, vy, vz, p, q, r, stage[k], stage[k + 1],
+                stage[k + 2], wp, wq, wr, h, hh, h6, h2_6, consts)
+            k += 2
             # Flat ground at z = 0: on or into it (not climbing away), rest level.
             if ground:
                 if z >= 0.0 and vz >= 0.0:
