@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 
 import numpy as np
 import pytest
@@ -85,9 +86,9 @@ def test_a_batch_flies_each_flight_as_the_scalar_plant(profile):
               (2, 600, FaultEvent(1.5, 3, "stuck", 0.0)),
               (2, 1200, FaultEvent(3.0, 3, "restore", 1.0))]
     vehicle = load_params(profile=profile).vehicle
-    for _, scalar, batch in fly_both(profile, 6, 2000, ground=False,
-                                     commands=held_level(noise, vehicle), faults=faults):
-        pass
+    _, scalar, batch = deque(fly_both(profile, 6, 2000, ground=False,
+                                      commands=held_level(noise, vehicle), faults=faults),
+                             maxlen=1)[0]
     for j, pl in enumerate(scalar):
         assert_allclose(batch.X[:, j], pl.state, rtol=0, atol=1e-12)
         assert_allclose(batch.omega[:, j], pl.omega, rtol=0, atol=1e-12)
