@@ -1,0 +1,168 @@
+"""The rotor-effectiveness estimator of many flights at once: :class:`~autopilot.control.
+fdi.RotorSpeedFdi` vectorised over a flight axis (paper §4.1, SPEC §9).
+
+Every per-rotor quantity of the scalar estimator is an ``(8, N)`` array here: the
+estimates ``eta``, the last measurement, the CUSUM statistics of both directions and
+the samples since the last change; the commands of the late-command window are a ring
+of ``(8, N)`` arrays; each CUSUM run's raw samples are a ring of ``_MAX_RUN`` per rotor,
+direction and flight.  The common path of a period (the motor-model inversion, the
+window's best command, the CUSUM steps, the smoothing) is the scalar estimator's
+arithmetic on arrays, rotor by rotor and flight by flight in the same order of
+operations; an alarm (rare: a detected change) takes the estimate to the post-change
+mean with the scalar module's own :func:`~autopilot.control.fdi._post_change_mean`, on
+the run's samples in their order.  So each flight's estimate is the scalar one's
+(``tests/test_batch_fdi.py`` compares them on flights with faults, noise and late
+commands).
+
+Owns: the effectiveness estimates of a batch of flights.
+Must not: read a clock or see the plants' truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot.control.fdi import _MAX_RUN, _post_change_mean
+from octo_common.params import FdiParams
+
+
+class BatchedRotorSpeedFdi:
+    """Effectiveness estimators of ``n_flights`` flights of ``n_rotors`` rotors, the
+    commands coming once per ``command_period_s`` (as the flight core's)."""
+
+    def __init__(self, params: FdiParams, motor_time_constant_s: float, n_flights: int,
+                 command_period_s: float, n_rotors: int = 8):
+        self.params = params
+        self.tau = motor_time_constant_s
+        self.n = n_rotors
+        self.n_flights = n_flights
+        self.command_period_s = command_period_s
+        dt = command_period_s
+        self._window = (1 + math.ceil(params.max_command_delay_s / dt - 1e-9)
+                        if dt > 0.0 else 1)
+        self._dt = None
+        self._a = 0.0
+        self._noise_gain = 1.0
+        self._alpha = 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        shape = (self.n, self.n_flights)
+        self.eta = np.ones(shape)
+        self.w = np.ones(shape)
+        self._last_meas: np.ndarray | None = None
+        self._commands: list = []                     # oldest first, at most the window
+        self._g = np.zeros((2,) + shape)
+        self._run = np.zeros((2,) + shape + (_MAX_RUN,))
+        self._run_head = np.zeros((2,) + shape, dtype=np.intp)
+        self._run_len = np.zeros((2,) + shape, dtype=np.intp)
+        self._since_change = np.full(shape, math.inf)
+        self.changes = np.zeros(self.n_flights, dtype=np.int64)
+
+    def _set_dt(self, dt: float) -> None:
+        self._dt = dt
+        if self.tau > 0.0:
+            a = math.exp(-dt / self.tau)
+            self._a = a
+            self._noise_gain = math.sqrt(1.0 + a * a) / (1.0 - a)
+        else:
+            self._a = 0.0
+            self._noise_gain = 1.0
+        ts = self.params.smoothing_time_s
+        self._alpha = dt / (ts + dt) if ts > 0.0 else 1.0
+
+    def add_command(self, commanded: np.ndarray) -> None:
+        """A command applied over a period that brought no measurement (kept in the
+        window, as :meth:`RotorSpeedFdi.add_command`)."""
+        self._push(np.asarray(commanded, dtype=float))
+
+    def _push(self, commanded: np.ndarray) -> None:
+        self._commands.append(commanded)
+        if len(self._commands) > self._window:
+            del self._commands[0]
+
+    def _run_samples(self, d: int, i: int, j: int) -> list:
+        """The raw samples of a CUSUM run, oldest first (as the scalar estimator's list)."""
+        head, length = int(self._run_head[d, i, j]), int(self._run_len[d, i, j])
+        ring = self._run[d, i, j]
+        return [float(ring[(head + m) % _MAX_RUN]) for m in range(length)]
+
+    def update(self, measured: np.ndarray, commanded: np.ndarray, dt: float) -> np.ndarray:
+        """Take the ``(8, N)`` rotor speeds measured now and the commands applied over the
+        last ``dt``; return the ``(8, N)`` estimates ``w`` (:meth:`RotorSpeedFdi.update`)."""
+        if dt != self._dt:
+            self._set_dt(dt)
+        measured = np.asarray(measured, dtype=float)
+        commanded = np.asarray(commanded, dtype=float)
+        last = self._last_meas
+        self._last_meas = measured.copy()
+        self._push(commanded)
+        a = self._a
+        if last is None and a > 0.0:
+            return self.w
+        commands = self._commands
+        if len(commands) > 1:
+            stacked = np.stack(commands)
+            c_lo, c_hi = stacked.min(axis=0), stacked.max(axis=0)
+        else:
+            c_lo = c_hi = commanded
+        p = self.params
+        gain = 1.0 - a
+        sigma0 = p.speed_noise_std * self._noise_gain
+        k, h = p.cusum_drift, p.cusum_threshold
+        eta = self.eta
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = measured - a * last if a > 0.0 else measured
+            best = np.where(eta > 0.0, x / (gain * eta), c_hi)
+            best = np.where(best < c_lo, c_lo, np.where(best > c_hi, c_hi, best))
+            c = np.where(c_lo == c_hi, c_lo, best)
+            judged = c >= p.min_expected_speed          # else: hold the estimate
+            raw = x / (gain * c)
+            z = (raw - eta) * c / sigma0
+        g = self._g
+        alarm = np.zeros_like(judged)
+        for d, step in ((0, z - k), (1, -z - k)):
+            gd = g[d] + step
+            grow = judged & (gd > 0.0)
+            reset = judged & ~(gd > 0.0)
+            g[d] = np.where(grow, gd, np.where(reset, 0.0, g[d]))
+            self._append(d, grow, raw)
+            self._run_len[d][reset] = 0
+            self._run_head[d][reset] = 0
+            alarm |= grow & (gd > h)
+        n_since = self._since_change + 1.0
+        with np.errstate(invalid="ignore"):
+            smoothed = eta + np.maximum(self._alpha, 1.0 / n_since) * (raw - eta)
+        calm = judged & ~alarm
+        new = np.where(calm, smoothed, eta)
+        self._since_change = np.where(calm, n_since, self._since_change)
+        for i, j in zip(*np.nonzero(alarm)):          # rare: a detected change
+            d = 0 if g[0, i, j] > h else 1
+            mean, count = _post_change_mean(self._run_samples(d, i, j), float(eta[i, j]))
+            new[i, j] = min(max(mean, 0.0), 1.0)
+            self._since_change[i, j] = count
+            g[:, i, j] = 0.0
+            self._run_len[:, i, j] = 0
+            self._run_head[:, i, j] = 0
+            self.changes[j] += 1
+        changed = np.any(new != eta, axis=0)
+        self.eta = new
+        if changed.any():
+            clipped = np.minimum(np.maximum(new, 0.0), 1.0)
+            self.w = np.where(changed[None, :], clipped * clipped, self.w)
+        return self.w
+
+    def _append(self, d: int, mask: np.ndarray, raw: np.ndarray) -> None:
+        """Append ``raw`` to the runs of direction ``d`` where ``mask`` (dropping a full
+        run's oldest sample, as the scalar estimator's list)."""
+        if not mask.any():
+            return
+        head, length = self._run_head[d], self._run_len[d]
+        full = length == _MAX_RUN
+        pos = np.where(full, head, (head + length) % _MAX_RUN)
+        ii, jj = np.nonzero(mask)
+        self._run[d, ii, jj, pos[ii, jj]] = raw[ii, jj]
+        self._run_head[d] = np.where(mask & full, (head + 1) % _MAX_RUN, head)
+        self._run_len[d] = np.where(mask & ~full, length + 1, length)
