@@ -115,6 +115,15 @@ class EffectivenessWeightedAllocator:
         self._rows = ()
         self.authority = AUTHORITY_NONE
 
+    def replan(self, w) -> tuple:
+        """Solve eq. 42 for the effectiveness ``w`` now (:meth:`allocate` does when ``w``
+        has moved): returns the allocation matrix, the rows of ``nu`` it takes and the
+        authority level."""
+        key = tuple(w)
+        self._w_key = key
+        self._plan(np.clip(np.asarray(key, dtype=float), 0.0, 1.0))
+        return self._matrix, self._rows, self.authority
+
     def _needs_plan(self, key: tuple) -> bool:
         old = self._w_key
         if old is None:
@@ -129,8 +138,7 @@ class EffectivenessWeightedAllocator:
         matrix is re-solved when ``w`` moved by more than ``replan_tolerance``."""
         key = tuple(w)
         if self._needs_plan(key):
-            self._w_key = key
-            self._plan(np.clip(np.asarray(key, dtype=float), 0.0, 1.0))
+            self.replan(key)
         key = self._w_key
         if self._rows == (0, 1, 2, 3):
             u = self._matrix @ nu

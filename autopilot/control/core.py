@@ -149,9 +149,16 @@ class FlightCore:
         ``omega_meas`` the rotor speeds measured since the last period (None: none new),
         ``meas_dt`` the time since the previous measurement (default ``dt``)."""
         w = self.effectiveness(omega_meas, dt if meas_dt is None else meas_dt)
+        authority = self.yaw_monitor.update(w) if self.yaw_monitor is not None else None
+        return self.fly_period(state, omega_meas, ref, dt, w, authority)
+
+    def fly_period(self, state, omega_meas, ref: Reference, dt: float, w,
+                   authority) -> CoreOutput:
+        """The rest of :meth:`step` once this period's effectiveness ``w`` is estimated
+        and the yaw monitor has judged it (``authority``; None without a monitor): a
+        batch of flights (:mod:`.batch_core`) hands a flight over here."""
         event = None
-        if self.yaw_monitor is not None:
-            authority = self.yaw_monitor.update(w)
+        if authority is not None:
             event = authority.event
             self.mode = authority.mode
             if self.mode == YAW_FREE:
