@@ -14,7 +14,8 @@ Where the values come from:
 - the state (``state``: NED position, ZYX Euler angles, NED velocity, body rates) is
   the one the vehicle flies on: the estimator's (:mod:`autopilot.estimator`).  ATTITUDE,
   ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD are built from
-  it, so with ``estimator: ekf`` they are the EKF's estimate, as on a real vehicle;
+  it, so with ``estimator: ekf`` they are the EKF's estimate, as on a real vehicle
+  (LOCAL_POSITION_NED only while the EKF holds the horizontal position, as PX4's);
 - with ``estimator: truth`` (no simulated sensors) the simulator's state stands for the
   gyro, accelerometer, heading (magnetometer) and position (GPS) of a real vehicle; they
   are healthy in SYS_STATUS only while that state arrives and is finite (``link_ok``);
@@ -361,7 +362,12 @@ def attitude_quaternion(s: VehicleSnapshot):
 
 
 def local_position_ned(s: VehicleSnapshot):
-    """LOCAL_POSITION_NED: position and velocity in the local frame (origin ``home``)."""
+    """LOCAL_POSITION_NED: position and velocity in the local frame (origin ``home``).
+    On the EKF only while it holds the horizontal position (None otherwise: before it
+    has converged, after a GPS loss), as PX4 sends it only while ``xy_valid &&
+    v_xy_valid``; MAVSDK takes any LOCAL_POSITION_NED for ``is_local_position_ok``."""
+    if s.sensors is not None and not s.sensors.gps_ok:
+        return None
     x, y, z = s.position
     vx, vy, vz = s.velocity
     return mavlink.MAVLink_local_position_ned_message(

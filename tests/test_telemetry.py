@@ -271,6 +271,18 @@ def test_local_position_ned(snap):
     assert [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz] == [10.0, -5.0, -20.0, 2.0, -1.0, -0.5]
 
 
+def test_no_local_position_while_the_estimator_holds_none(snap):
+    """As PX4's stream (sent only while ``xy_valid && v_xy_valid``): on the EKF,
+    LOCAL_POSITION_NED is sent only while the horizontal position is held (MAVSDK reads
+    any LOCAL_POSITION_NED as ``is_local_position_ok``), not before convergence nor after
+    a GPS loss; on the truth, always."""
+    ekf = ekf_snapshot(snap)
+    assert tel.local_position_ned(ekf).x == 10.0
+    lost = dataclasses.replace(ekf, sensors=dataclasses.replace(ekf.sensors, gps_ok=False))
+    assert tel.local_position_ned(lost) is None
+    assert tel.local_position_ned(snap) is not None
+
+
 # ---------------------------------------------------------------- position
 
 def expected_lat_lon(home: Home, north: float, east: float) -> tuple[int, int]:
