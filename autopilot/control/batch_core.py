@@ -152,7 +152,7 @@ class BatchedFlightCore:
         with np.errstate(invalid="ignore"):
             moved = np.any((np.abs(w - old) > monitor.tolerance) | ((w == 0.0) != (old == 0.0)),
                            axis=0)
-        due = np.where(never, np.any(w < 1.0, axis=0), moved)
+        due = np.where(never, np.any(w < 1.0, axis=0), moved) & ~self.yaw_free
         for j in np.nonzero(due)[0]:
             authority = self.cores[j].yaw_monitor.update(tuple(w[:, j].tolist()))
             self._judged_w[:, j] = w[:, j]
@@ -168,6 +168,7 @@ class BatchedFlightCore:
         with np.errstate(invalid="ignore"):
             due = np.isnan(old[0]) | np.any((np.abs(w - old) > tol)
                                              | ((w == 0.0) != (old == 0.0)), axis=0)
+        due &= ~self.yaw_free                  # a flight handed over is its scalar core's
         for j in np.nonzero(due)[0]:
             plan, rows, authority = self.cores[j].allocator.replan(w[:, j].tolist())
             matrix = np.zeros((8, 4))

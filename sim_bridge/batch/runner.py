@@ -1,0 +1,179 @@
+"""Many in-process flights at once: :func:`sim_bridge.offline.fly`, flight for flight,
+on the batched plant and core.
+
+The flights of a batch share the controller (its parameters and design), the plant's
+rate and ground, the manoeuvre (the reference schedule) and the duration; each has its
+own faults, seed, gusts, noise and model error (its own :class:`~octo_common.params.
+Params` for the plant).  A period is :meth:`sim_bridge.offline.FlightRun.run`'s, in the
+same order: the faults due, the loss on the ground, the core (batched; a flight that
+gives yaw up goes on in its scalar core), the log row, the loss check, the plant.  A
+lost flight is terminated as there (motors off; without a ground it ends at the loss,
+with one when it is on the ground) and its loss is judged by the scalar criterion
+(:func:`octo_common.loss.loss_of_vehicle`) on the flights a vectorised test flags.
+Each flight comes back as the :class:`~octo_common.metrics.Flight` that ``fly`` returns,
+log included, so :func:`octo_common.metrics.flight_metrics` gives its metrics
+(``tests/test_batch_runner.py`` compares the two runners flight by flight).
+
+Flights on an estimator (``estimator: ekf``) are not flown here yet: the caller flies
+them with ``fly``.
+
+Owns: the in-process loop of a batch of flights.
+Must not: import anything of the flight controller but its pure core; plan, store or
+report campaigns.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from autopilot.control.batch_core import BatchedFlightCore
+from autopilot.control.sliding_surface import ControllerDesign
+from octo_common.flight_log import AUTHORITY_CODES, COLUMNS, MODE_CODES
+from octo_common.loss import loss_of_vehicle
+from octo_common.metrics import Flight
+from octo_common.params import Params, estimator_source
+from octo_common.scenario import Scenario
+
+from .plant import BatchedPlant
+
+_NONE = AUTHORITY_CODES["none"]
+_YAW_FREE = MODE_CODES["yaw_free"]
+
+
+def batchable(params: Params) -> str | None:
+    """Why flights with ``params`` cannot be flown in a batch (None: they can)."""
+    source = estimator_source(params)
+    if source != "truth":
+        return f"estimator {source!r} (the batch flies on the truth)"
+    if params.controller.allocation.method != "pseudo_inverse":
+        return f"allocation {params.controller.allocation.method!r} (the batch flies eq. 42)"
+    return None
+
+
+def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
+              seeds: Sequence[int] | None = None, design: ControllerDesign | None = None,
+              duration_s: float | None = None, *, fdi_mode: str = "estimate") -> list[Flight]:
+    """Fly ``scenarios`` (each with its ``params``; ``seeds`` default to the scenarios')
+    at once and return each one's :class:`Flight`, as :func:`sim_bridge.offline.fly`
+    would."""
+    n = len(scenarios)
+    if n == 0 or len(params) != n:
+        raise ValueError("one Params per scenario, at least one scenario")
+    first = params[0]
+    for p in params:
+        why = batchable(p)
+        if why is not None:
+            raise ValueError(f"cannot fly in a batch: {why}")
+        if p.controller != first.controller or p.vehicle != first.vehicle:
+            raise ValueError("the flights of a batch share the controller and its vehicle")
+    if any(s.setpoints != scenarios[0].setpoints
+           or s.initial_position != scenarios[0].initial_position for s in scenarios):
+        raise ValueError("the flights of a batch share the manoeuvre")
+    seeds = [s.seed for s in scenarios] if seeds is None else list(seeds)
+    period = first.controller.period_s
+    duration = scenarios[0].duration_s if duration_s is None else duration_s
+    if duration_s is None and len({s.duration_s for s in scenarios}) != 1:
+        raise ValueError("the flights of a batch share the duration")
+    steps = int(round(duration / period))
+    limits = first.controller.limits
+    ground = first.plant.ground
+
+    plant = BatchedPlant([p.plant_vehicle for p in params], [p.plant for p in params], seeds,
+                         [s.initial_position for s in scenarios])
+    core = BatchedFlightCore(first.vehicle, first.controller, n, design)
+    core.fdi_mode = fdi_mode
+    core.engage(plant.X, previous_command=plant.omega)
+    reference = scenarios[0].reference
+    pending = [sorted(s.faults, key=lambda f: f.t) for s in scenarios]
+    next_fault = np.array([f[0].t if f else math.inf for f in pending])
+
+    log = np.empty((steps, len(COLUMNS), n))
+    rows = np.zeros(n, dtype=np.int64)              # rows logged per flight
+    lost = np.zeros(n, dtype=bool)
+    done = np.zeros(n, dtype=bool)
+    losses: list = [None] * n
+    impact = [None] * n
+    final = [None] * n
+    handed: dict = {}                               # flight -> its scalar core
+    last_w = np.ones((8, n))
+    last_mode = np.zeros(n)
+    cos_tilt_limit = math.cos(math.radians(limits.lost_tilt_deg))
+    motors_off = np.zeros(8)
+    cols = np.arange(n)
+
+    for k in range(steps):
+        t = k * period
+        for j in np.nonzero(next_fault <= t + 1e-9)[0]:
+            queue = pending[j]
+            while queue and queue[0].t <= t + 1e-9:
+                plant.apply_fault(j, queue.pop(0))
+            next_fault[j] = queue[0].t if queue else math.inf
+        X = plant.X
+        landed = lost & plant.on_ground & ~done
+        for j in np.nonzero(landed)[0]:
+            impact[j] = float(plant.last_impact_speed[j])
+            final[j] = tuple(X[:, j].tolist())
+            done[j] = True
+        if done.all():
+            break
+        ref = reference.at(t)
+        meas = plant.measured_rotor_speeds()
+        out = core.step(X, meas, ref, period)
+        cmd = out.omega_cmd.copy()
+        att, nu = out.attitude_demand.copy(), out.nu.copy()
+        w_est, sat = out.w_est.copy(), out.saturated.astype(float)
+        authority, mode = out.authority.astype(float), np.zeros(n)
+        for j in np.nonzero(out.yaw_free & ~lost)[0]:
+            state_j, meas_j = tuple(X[:, j].tolist()), tuple(meas[:, j].tolist())
+            if j not in handed:
+                handed[j] = core.scalar_core(j)
+                o = handed[j].fly_period(state_j, meas_j, ref, period,
+                                         tuple(out.w_est[:, j].tolist()), core.handed_over[j])
+            else:
+                o = handed[j].step(state_j, meas_j, ref, period)
+            cmd[:, j], att[:, j], nu[:, j], w_est[:, j] = (o.omega_cmd, o.attitude_demand,
+                                                           o.nu, o.w_est)
+            sat[j], authority[j] = float(o.saturated), AUTHORITY_CODES[o.authority]
+            mode[j] = MODE_CODES[o.mode]
+        spin = X[11].copy()
+        if lost.any():                              # flight termination: motors off
+            cmd[:, lost] = motors_off[:, None]
+            att[:, lost], nu[:, lost], sat[lost] = 0.0, 0.0, 0.0
+            authority[lost], w_est[:, lost], mode[lost] = _NONE, last_w[:, lost], \
+                last_mode[lost]
+        flying = ~lost
+        last_w[:, flying], last_mode[flying] = w_est[:, flying], mode[flying]
+        row = np.vstack((np.full(n, t), X, plant.omega, w_est,
+                         np.broadcast_to(np.array([ref.x, ref.y, ref.z])[:, None], (3, n)),
+                         att, nu, cmd, plant.w, sat, authority, mode, spin))
+        live = ~done
+        log[rows[live], :, cols[live]] = row[:, live].T
+        rows[live] += 1
+        # the loss, judged on this period's state by the scalar criterion where a
+        # vectorised test flags it (tilt within 1e-9 of the limit's cosine, altitude
+        # error within 1e-9 m of its limit, or not finite)
+        with np.errstate(invalid="ignore"):
+            flagged = live & ~lost & ~(
+                (np.cos(X[3]) * np.cos(X[4]) > cos_tilt_limit + 1e-9)
+                & (np.abs(X[2] - ref.z) < limits.lost_altitude_error_m - 1e-9))
+        for j in np.nonzero(flagged)[0]:
+            loss = loss_of_vehicle(t, tuple(X[:, j].tolist()), ref.z, limits)
+            if loss is not None:
+                losses[j], lost[j] = loss, True
+                if not ground:
+                    final[j] = tuple(X[:, j].tolist())
+                    done[j] = True                  # no ground: the flight ends at the loss
+        if done.all():
+            break
+        plant.advance(cmd, period)      # a flight lost this period: its last command
+
+    flights = []
+    for j, s in enumerate(scenarios):
+        state = final[j] if final[j] is not None else tuple(plant.X[:, j].tolist())
+        data = log[:rows[j], :, j]
+        flights.append(Flight(s, seeds[j], {c: data[:, i].copy() for i, c in enumerate(COLUMNS)},
+                              state, int(rows[j]), None, losses[j], impact[j]))
+    return flights
