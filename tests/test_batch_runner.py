@@ -13,7 +13,7 @@ from octo_common.flight_log import COLUMNS
 from octo_common.metrics import flight_metrics
 from octo_common.params import load_params
 from octo_common.scenario import FaultEvent, load_scenario
-from sim_bridge.batch.runner import fly_batch
+from sim_bridge.batch.runner import fly_batch, fly_batch_metrics
 from sim_bridge.offline import fly
 
 #: The paper's Fig. 4 set, half of 1 and 3 then rotor 5 (staggered), a stuck rotor, the
@@ -70,6 +70,34 @@ def test_each_flight_of_a_batch_is_the_flight_flown_alone(profile):
     assert modes == {0.0, 1.0}                      # a flight flew yaw-free
     assert batch[4].loss is not None                # and one was lost
     assert min(batch[0].log["w_est2"]) < 0.01       # the FDI saw Fig. 4's set fail
+
+
+@pytest.mark.parametrize("profile", ["paper", "realistic"])
+def test_streamed_metrics_are_the_metrics_of_the_logs(profile):
+    """fly_batch_metrics (no logs kept) against flight_metrics on the logs fly_batch
+    keeps, for every flight against the twin in its batch."""
+    params = load_params(profile=profile)
+    flights = scenarios(9.0)
+    twin = len(flights) - 1
+    twins = [twin] * twin + [None]
+    streamed = fly_batch_metrics(flights, [params] * len(flights), twins)
+    logged = fly_batch(flights, [params] * len(flights))
+    for j, (s, m) in enumerate(zip(flights, streamed)):
+        expected = flight_metrics(logged[j], params, logged[twin] if twins[j] is not None
+                                  else None)
+        assert m.keys() == expected.keys(), s.name
+        for key, value in expected.items():
+            if key in ("rms_track_pos_m", "max_dpos_m", "max_datt_deg") and value is not None:
+                assert m[key] == pytest.approx(value, rel=1e-12, abs=1e-15), (s.name, key)
+            elif key == "twin":
+                for k, v in value.items():
+                    if k == "rms_track_pos_m":
+                        assert m[key][k] == pytest.approx(v, rel=1e-12), s.name
+                    else:
+                        assert m[key][k] == v, (s.name, k)
+            else:
+                assert m[key] == value, (s.name, key)
+    assert streamed[4]["lost"] and streamed[0]["fdi_latency_s"][0]["latency_s"] is not None
 
 
 def test_what_a_batch_does_not_fly_is_refused():

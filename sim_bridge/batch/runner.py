@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from octo_common.metrics import Flight
 from octo_common.params import Params, estimator_source
 from octo_common.scenario import Scenario
 
+from .metrics import MetricsSink
 from .plant import BatchedPlant
 
 _NONE = AUTHORITY_CODES["none"]
@@ -53,12 +55,74 @@ def batchable(params: Params) -> str | None:
     return None
 
 
+@dataclass
+class Outcome:
+    """How a flight of a batch ended: its loss, impact speed, final state and rows."""
+    loss: object
+    impact_speed: float | None
+    final_state: tuple
+    steps: int
+
+
+class LogSink:
+    """Keeps every row of every flight (the logs :func:`fly_batch` returns)."""
+
+    def __init__(self, steps: int, n: int):
+        self._log = np.empty((steps, len(COLUMNS), n))
+        self._cols = np.arange(n)
+
+    def period(self, k_rows: np.ndarray, row: np.ndarray, live: np.ndarray) -> None:
+        self._log[k_rows[live], :, self._cols[live]] = row[:, live].T
+
+    def log(self, j: int, rows: int) -> dict:
+        data = self._log[:rows, :, j]
+        return {c: data[:, i].copy() for i, c in enumerate(COLUMNS)}
+
+
 def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
               seeds: Sequence[int] | None = None, design: ControllerDesign | None = None,
               duration_s: float | None = None, *, fdi_mode: str = "estimate") -> list[Flight]:
     """Fly ``scenarios`` (each with its ``params``; ``seeds`` default to the scenarios')
     at once and return each one's :class:`Flight`, as :func:`sim_bridge.offline.fly`
     would."""
+    seeds = [s.seed for s in scenarios] if seeds is None else list(seeds)
+    sink: list = []
+
+    def make_sink(steps, n):
+        sink.append(LogSink(steps, n))
+        return sink[0]
+    outcomes = fly_outcomes(scenarios, params, seeds, design, duration_s, fdi_mode=fdi_mode,
+                            make_sink=make_sink)
+    return [Flight(s, seed, sink[0].log(j, o.steps), o.final_state, o.steps, None, o.loss,
+                   o.impact_speed)
+            for j, (s, seed, o) in enumerate(zip(scenarios, seeds, outcomes))]
+
+
+def fly_batch_metrics(scenarios: Sequence[Scenario], params: Sequence[Params],
+                      twins: Sequence[int | None], seeds: Sequence[int] | None = None,
+                      design: ControllerDesign | None = None, duration_s: float | None = None,
+                      *, fdi_mode: str = "estimate") -> list[dict]:
+    """Fly ``scenarios`` at once and return each one's metrics JSON (the one of
+    :func:`octo_common.metrics.flight_metrics`), streamed without keeping logs;
+    ``twins[j]`` is the index of flight ``j``'s fault-free twin in the batch (None:
+    none)."""
+    seeds = [s.seed for s in scenarios] if seeds is None else list(seeds)
+    first = params[0]
+    sink = MetricsSink(len(scenarios), [s.faults for s in scenarios], twins,
+                       ground=first.plant.ground,
+                       degraded_below=first.controller.fdi.degraded_below)
+    outcomes = fly_outcomes(scenarios, params, seeds, design, duration_s, fdi_mode=fdi_mode,
+                            make_sink=lambda steps, n: sink)
+    return [sink.metrics(j, o, p, s, seed, outcomes[t] if t is not None else None)
+            for j, (s, p, seed, o, t) in enumerate(zip(scenarios, params, seeds, outcomes,
+                                                       twins))]
+
+
+def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
+                 seeds: Sequence[int], design: ControllerDesign | None,
+                 duration_s: float | None, *, fdi_mode: str, make_sink) -> list[Outcome]:
+    """The batch's loop: each period's rows go to the sink ``make_sink(steps, n)`` gives
+    (``sink.period(rows_so_far, row, live)``, ``row`` ``(columns, n)``)."""
     n = len(scenarios)
     if n == 0 or len(params) != n:
         raise ValueError("one Params per scenario, at least one scenario")
@@ -72,7 +136,6 @@ def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
     if any(s.setpoints != scenarios[0].setpoints
            or s.initial_position != scenarios[0].initial_position for s in scenarios):
         raise ValueError("the flights of a batch share the manoeuvre")
-    seeds = [s.seed for s in scenarios] if seeds is None else list(seeds)
     period = first.controller.period_s
     duration = scenarios[0].duration_s if duration_s is None else duration_s
     if duration_s is None and len({s.duration_s for s in scenarios}) != 1:
@@ -90,7 +153,7 @@ def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
     pending = [sorted(s.faults, key=lambda f: f.t) for s in scenarios]
     next_fault = np.array([f[0].t if f else math.inf for f in pending])
 
-    log = np.empty((steps, len(COLUMNS), n))
+    sink = make_sink(steps, n)
     rows = np.zeros(n, dtype=np.int64)              # rows logged per flight
     lost = np.zeros(n, dtype=bool)
     done = np.zeros(n, dtype=bool)
@@ -102,7 +165,6 @@ def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
     last_mode = np.zeros(n)
     cos_tilt_limit = math.cos(math.radians(limits.lost_tilt_deg))
     motors_off = np.zeros(8)
-    cols = np.arange(n)
 
     for k in range(steps):
         t = k * period
@@ -150,7 +212,7 @@ def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
                          np.broadcast_to(np.array([ref.x, ref.y, ref.z])[:, None], (3, n)),
                          att, nu, cmd, plant.w, sat, authority, mode, spin))
         live = ~done
-        log[rows[live], :, cols[live]] = row[:, live].T
+        sink.period(rows, row, live)
         rows[live] += 1
         # the loss, judged on this period's state by the scalar criterion where a
         # vectorised test flags it (tilt within 1e-9 of the limit's cosine, altitude
@@ -170,10 +232,6 @@ def fly_batch(scenarios: Sequence[Scenario], params: Sequence[Params],
             break
         plant.advance(cmd, period)      # a flight lost this period: its last command
 
-    flights = []
-    for j, s in enumerate(scenarios):
-        state = final[j] if final[j] is not None else tuple(plant.X[:, j].tolist())
-        data = log[:rows[j], :, j]
-        flights.append(Flight(s, seeds[j], {c: data[:, i].copy() for i, c in enumerate(COLUMNS)},
-                              state, int(rows[j]), None, losses[j], impact[j]))
-    return flights
+    return [Outcome(losses[j], impact[j],
+                    final[j] if final[j] is not None else tuple(plant.X[:, j].tolist()),
+                    int(rows[j])) for j in range(n)]
