@@ -109,3 +109,17 @@ def test_what_a_batch_does_not_fly_is_refused():
     other = dataclasses.replace(flights[1], setpoints=flights[1].setpoints[:1])
     with pytest.raises(ValueError, match="manoeuvre"):
         fly_batch([flights[0], other], [paper, paper])
+
+
+def test_a_flight_does_not_depend_on_the_batch_it_is_flown_in():
+    """The same flight alone, among six, and among the six repeated with other seeds
+    (sizes 1, 6, 12): bit for bit the same log (so a campaign's rows do not depend on
+    how its flights were batched: locally or on a cluster, resumed or not)."""
+    params = load_params(profile="realistic")
+    flights = scenarios(3.0)
+    more = flights + [dataclasses.replace(s, seed=s.seed + 100) for s in flights]
+    alone = fly_batch(flights[1:2], [params])[0]
+    for batch in (flights, more):
+        flown = fly_batch(batch, [params] * len(batch))[1]
+        for c in COLUMNS:
+            assert np.array_equal(flown.log[c], alone.log[c]), c

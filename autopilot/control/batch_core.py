@@ -35,6 +35,7 @@ from autopilot.control.batch_fdi import BatchedRotorSpeedFdi
 from autopilot.control.core import FlightCore
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign, design_controller
 from autopilot.control.yaw_authority import YAW_FREE
+from octo_common.batch_arith import columnwise_product, sum_rows
 from octo_common.flight_log import AUTHORITY_CODES
 from octo_common.params import ControllerParams
 from octo_common.scenario import Reference
@@ -112,7 +113,9 @@ class BatchedFlightCore:
         xs = x[:, which]
         buf[m:n_a, which] = xs
         buf[n_a:, which] = xs[:m]
-        buf[:m, which] = np.linalg.solve(self._M_c, -(self._M_y @ xs[:m] + xs[m:]))
+        for j in np.nonzero(which)[0]:           # as the scalar one does, flight by flight
+            x_j = x[:, j]
+            buf[:m, j] = np.linalg.solve(self._M_c, -(self._M_y @ x_j[:m] + x_j[m:]))
         self._engaged[which] = True
 
     def engage(self, X: np.ndarray, previous_command: np.ndarray | None = None) -> None:
@@ -208,11 +211,11 @@ class BatchedFlightCore:
         m, n_a = N_OUTPUTS, self._n_a
         buf = self._buf
         buf[m:n_a] = x
-        both = self._K @ buf
+        both = columnwise_product(self._K, buf)
         s_a = both[m:]
         if self._switching == "implicit":
             c = s_a + dt * (self._phi_diag * s_a)
-            c_norm = np.sqrt((c * c).sum(axis=0))
+            c_norm = np.sqrt(sum_rows(c * c))
             b = self._delta + dt * self._rho - c_norm
             sigma = 0.5 * (-b + np.sqrt(b * b + 4.0 * c_norm * self._delta))
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -220,7 +223,7 @@ class BatchedFlightCore:
                                 -self._rho * sigma / (c_norm * (sigma + self._delta)))
             v_hat = both[:m] + gain * c
         else:
-            norm = np.sqrt((s_a * s_a).sum(axis=0))
+            norm = np.sqrt(sum_rows(s_a * s_a))
             v_hat = both[:m] - (self._rho / (norm + self._delta)) * s_a
         y_c = buf[n_a:].copy()
         buf[:m] += dt * (y_c - buf[m:2 * m])
@@ -246,7 +249,10 @@ class BatchedFlightCore:
         v_hat = self._smc_update(x, Y_c, dt)
         nu = v_hat + self._trim
         self._plan(w)
-        u = np.einsum("jik,kj->ij", self._matrix, nu)
+        matrix = self._matrix
+        u = matrix[:, :, 0].T * nu[0]
+        for k in range(1, 4):
+            u += matrix[:, :, k].T * nu[k]
         bad = ~np.all(np.isfinite(u), axis=0)
         if bad.any():
             u[:, bad] = 0.0

@@ -28,6 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from octo_common.batch_arith import sum_rows
 from octo_common.params import PlantParams
 from octo_common.scenario import FaultEvent
 from octo_common.vehicle import VehicleParams
@@ -196,11 +197,11 @@ class BatchedPlant:
         dd = diff * diff
         kt = self._k_t
         rp, rq, rr, rs = self._row_p, self._row_q, self._row_r, self._row_s
-        at, bt, ct_ = kt * uu.sum(axis=0), kt * ud.sum(axis=0), kt * dd.sum(axis=0)
-        ap, bp, cp = (rp * uu).sum(axis=0), (rp * ud).sum(axis=0), (rp * dd).sum(axis=0)
-        aq, bq, cq = (rq * uu).sum(axis=0), (rq * ud).sum(axis=0), (rq * dd).sum(axis=0)
-        ar, br, cr = (rr * uu).sum(axis=0), (rr * ud).sum(axis=0), (rr * dd).sum(axis=0)
-        as_, bs = (rs * target).sum(axis=0), (rs * diff).sum(axis=0)
+        at, bt, ct_ = kt * sum_rows(uu), kt * sum_rows(ud), kt * sum_rows(dd)
+        ap, bp, cp = sum_rows(rp * uu), sum_rows(rp * ud), sum_rows(rp * dd)
+        aq, bq, cq = sum_rows(rq * uu), sum_rows(rq * ud), sum_rows(rq * dd)
+        ar, br, cr = sum_rows(rr * uu), sum_rows(rr * ud), sum_rows(rr * dd)
+        as_, bs = sum_rows(rs * target), sum_rows(rs * diff)
         stage = []
         for e in lag:
             om_r = as_ + bs * e
