@@ -1,6 +1,7 @@
-"""Campaign throughput and memory on this machine, with the per-flight engine.
+"""Campaign throughput and memory on this machine.
 
     python benchmarks/bench_campaign.py [throughput] [--seeds 2] [--duration 95] [--workers 2]
+                                        [--batch-size N]
     python benchmarks/bench_campaign.py memory [--sizes 100,1000,10000] [--duration 0.05]
 
 ``throughput`` flies, in this one run:
@@ -16,7 +17,9 @@ and prints flights per hour (a flight: one row, the faulty flight with its twin)
 aggregate real-time factor (flight seconds of the rows per wall second, and of every
 flight flown, twins included: the flights of one seed share theirs), the ratio to the
 single-flight runner, the workers' peak RSS, and what 10,000 flights of 95 s would take
-at that pace (the project's target with a vectorised engine: 15 minutes on 2 cores).
+at that pace (the project's target: 15 minutes on 2 cores).  The paper profile flies in
+groups (``sim_bridge.campaign.engine.run_batch``), so the batch size matters: by
+default the runner's (up to 500 flights).
 
 ``memory`` runs a campaign of each size in a fresh process (short flights, no twins:
 the number of flights is what is measured, not their length) and prints the peak RSS
@@ -80,7 +83,8 @@ def single_flight(duration: float) -> dict:
             "rtf_flight": round(duration / wall, 2), "rtf_flown": round(2 * duration / wall, 2)}
 
 
-def campaign_throughput(seeds: int, duration: float, workers: int) -> dict:
+def campaign_throughput(seeds: int, duration: float, workers: int,
+                        batch_size: int | None) -> dict:
     from sim_bridge.campaign.executors import DaskExecutor
     from sim_bridge.campaign.runner import run_campaign
     from sim_bridge.campaign.spec import load_spec
@@ -94,9 +98,11 @@ def campaign_throughput(seeds: int, duration: float, workers: int) -> dict:
         t0 = time.perf_counter()
         with DaskExecutor(workers=workers) as executor:
             started = time.perf_counter() - t0
-            # a batch: one seed's four scenarios, which share their fault-free twin
-            summary = run_campaign(spec, Path(tmp) / "out", executor=executor, batch_size=4,
-                                   stream=_quiet(), command="bench_campaign.py")
+            # batches of whole seeds (four scenarios sharing their fault-free twin); by
+            # default the runner's size for the engine
+            summary = run_campaign(spec, Path(tmp) / "out", executor=executor,
+                                   batch_size=batch_size, stream=_quiet(),
+                                   command="bench_campaign.py")
             wall = time.perf_counter() - t0
             worker_rss = executor.client.run(_maxrss_mb)
             worker_cpu = executor.client.run(_cpu_s)
@@ -149,6 +155,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2, help="throughput: seeds (4 flights each)")
     ap.add_argument("--duration", type=float, help="flight seconds (throughput 95, memory 0.05)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--batch-size", type=int, help="throughput: flights per batch "
+                    "(default: the runner's)")
     ap.add_argument("--sizes", default="100,1000,10000", help="memory: campaign sizes")
     ap.add_argument("--size", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -174,7 +182,7 @@ def main() -> None:
     duration = args.duration or 95.0
     single = single_flight(duration)
     print(json.dumps({"single_flight_runner": single}), file=sys.stderr, flush=True)
-    campaign = campaign_throughput(args.seeds, duration, args.workers)
+    campaign = campaign_throughput(args.seeds, duration, args.workers, args.batch_size)
     ratio = campaign["flights_per_hour"] / single["flights_per_hour"]
     # the pace on an idle machine of --workers cores, from CPU time alone
     idle_fph = 3600.0 * args.workers / campaign["worker_cpu_s_per_flight"]

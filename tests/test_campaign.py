@@ -219,15 +219,39 @@ def test_a_replay_gives_the_numbers_of_its_row(reference):
                               capture_output=True, text=True, timeout=120, check=True)
         metrics = json.loads(done.stdout)
         assert metrics["seed"] == row["seed"]
-        assert metrics["max_dpos_m"] == row["max_dpos_m"]
-        assert metrics["max_datt_deg"] == row["max_datt_deg"]
-        assert metrics["max_omega"] == row["max_omega"]
+        # the row was flown in a batch (numpy's arithmetic, in the scalar code's order but
+        # for the SMC's and the allocation's products): its numbers are the flight alone
+        # to 1e-9 (m, deg, rad/s, s), its counts and verdicts exactly
+        for key in ("max_dpos_m", "max_datt_deg", "max_omega", "rms_track_pos_m"):
+            assert metrics[key] == pytest.approx(row[key], rel=0, abs=1e-9), key
+        assert metrics["final_pos"] == pytest.approx(
+            [row["final_x"], row["final_y"], row["final_z"]], rel=0, abs=1e-9)
         assert metrics["saturated_s"] == row["saturated_s"]
-        assert metrics["rms_track_pos_m"] == row["rms_track_pos_m"]
         assert metrics["lost"] == bool(row["lost"])
         assert metrics["fdi_latency_s"] == json.loads(row["fdi_latency_s"])
         assert metrics["fdi_false_alarms"]["episodes"] == row["fdi_false_alarms"]
-        assert metrics["final_pos"] == [row["final_x"], row["final_y"], row["final_z"]]
+
+
+def test_the_batched_engine_gives_the_rows_of_flights_flown_one_by_one(reference):
+    """run_batch flies the jobs it can together (here every variant but the constrained
+    allocation, flown alone) and gives each job the row fly_job gives it: the same
+    verdicts, counts and latencies, the numbers to 1e-9."""
+    from sim_bridge.campaign.engine import fly_job, group_key, run_batch
+    spec, _ = reference
+    jobs = [job for job in plan(load_spec(str(spec))) if job.variant != "constrained"
+            or group_key(job) is None]
+    assert sum(group_key(job) is not None for job in jobs) >= 8
+    batched = run_batch(jobs)
+    for job, row in zip(jobs, batched):
+        alone = fly_job(job)
+        assert row.keys() == alone.keys()
+        for key, value in alone.items():
+            if key in NOT_RESULTS:
+                continue
+            if isinstance(value, float) and key not in ("saturated_s", "fdi_latency_max_s"):
+                assert row[key] == pytest.approx(value, rel=0, abs=1e-9), (job.index, key)
+            else:
+                assert row[key] == value, (job.index, key)
 
 
 def test_the_report_has_its_figures_and_replay_commands(reference):

@@ -127,7 +127,7 @@ def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
     if n == 0 or len(params) != n:
         raise ValueError("one Params per scenario, at least one scenario")
     first = params[0]
-    for p in params:
+    for p in {id(p): p for p in params}.values():      # each distinct parameter set once
         why = batchable(p)
         if why is not None:
             raise ValueError(f"cannot fly in a batch: {why}")

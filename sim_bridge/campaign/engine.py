@@ -6,12 +6,17 @@ result row per job, in order, each the job's inputs and its metrics (the columns
 engine must be pure: the same jobs give the same rows (but ``wall_s`` and ``worker``),
 and flying a batch twice (a retried task) does no harm.
 
-:func:`run_batch` here flies each job with the in-process runner,
-:func:`sim_bridge.offline.fly`, and its fault-free twin (shared by the flights of a
-batch that have the same one), then computes ``octo-sim offline``'s metrics with
-:func:`octo_common.metrics.flight_metrics`.  A vectorised engine that flies a whole
-batch at once replaces this function, with the same signature and the same rows; the
-planner, the executors, the store and the report do not change.
+:func:`run_batch` flies the jobs that can be flown together (the same profile, variant,
+FDI mode and manoeuvre, on the truth with eq. 42: :func:`sim_bridge.batch.runner.
+batchable`) at once, with their fault-free twins (one per twin key) in the same batch,
+through :func:`sim_bridge.batch.runner.fly_batch_metrics`, whose metrics are
+``octo-sim offline``'s streamed; each other job (on the EKF, the constrained allocation)
+is flown alone by :func:`fly_job`, with the in-process runner
+(:func:`sim_bridge.offline.fly`) and :func:`octo_common.metrics.flight_metrics`.  A group
+that fails as a whole is flown job by job instead, so that each flight gets its own row
+or error.  A batched flight's row is the flight alone to 1e-9 (``tests/
+test_batch_runner.py``) and does not depend on the other flights of its batch; its
+``wall_s`` is its share of the group's time.
 
 The parameters of a job are built in memory from the shipped files: the profile, the
 variant's overrides merged into ``controller.yaml``, the job's plant scales and gust
@@ -42,6 +47,7 @@ from octo_common.flight_log import AUTHORITY_NAMES
 from octo_common.metrics import flight_metrics
 from octo_common.params import Params, load_params, parse_controller
 from octo_common.scenario import Scenario
+from sim_bridge.batch.runner import batchable, fly_batch_metrics
 from sim_bridge.offline import fly
 
 from .plan import Job
@@ -197,7 +203,93 @@ def fly_job(job: Job, twins: OrderedDict | None = None) -> dict:
                                  "worker": _worker()}
 
 
+#: The most flights (twins included) flown at once; a larger group is flown in parts.
+MAX_FLOWN_AT_ONCE = 1000
+
+
+def flown_at_once(spec) -> bool:
+    """Whether every flight of the campaign ``spec`` can be flown in a group (each
+    profile with each variant whose overrides ``controller.yaml`` takes)."""
+    for profile in spec.profiles:
+        for variant in spec.variants:
+            try:
+                if not _batchable(profile, variant.controller):
+                    return False
+            except Exception:                      # a skipped variant flies nothing
+                continue
+    return True
+
+
+@functools.lru_cache(maxsize=64)
+def _batchable(profile: str, overrides: tuple) -> bool:
+    base = _base_params(profile)
+    controller = variant_controller(overrides) if overrides else base.controller
+    return batchable(dataclasses.replace(base, controller=controller)) is None
+
+
+def group_key(job: Job) -> tuple | None:
+    """Jobs with equal keys can be flown at once (None: this one flies alone)."""
+    try:
+        if not _batchable(job.profile, job.controller):
+            return None
+    except Exception:                              # fly_job records why it cannot fly
+        return None
+    return (job.profile, repr(job.controller), job.fdi_mode, job.manoeuvre, job.duration_s,
+            repr(job.setpoints))
+
+
+def fly_group(jobs: Sequence[Job]) -> list[dict]:
+    """Fly jobs of one :func:`group_key` at once, with their twins; one row per job."""
+    t0 = time.perf_counter()
+    scenarios, params, seeds = [], [], []
+    for job in jobs:
+        scenarios.append(job_scenario(job))
+        params.append(job_params(job))
+        seeds.append(job.seed)
+    twin_of: dict = {}
+    twins: list = []
+    for job in jobs:
+        if job.twin and job.faults:
+            key = job.twin_key
+            if key not in twin_of:
+                twin_of[key] = len(scenarios)
+                scenarios.append(job_scenario(job, faults=False))
+                params.append(job_params(job))
+                seeds.append(job.seed)
+            twins.append(twin_of[key])
+        else:
+            twins.append(None)
+    twins += [None] * (len(scenarios) - len(jobs))
+    first = jobs[0]
+    metrics = fly_batch_metrics(scenarios, params, twins, seeds,
+                                _design(first.profile, first.controller),
+                                fdi_mode=first.fdi_mode)
+    share = round((time.perf_counter() - t0) / len(jobs), 4)
+    worker = _worker()
+    return [job.inputs() | metrics_row(m) | {"wall_s": share, "worker": worker}
+            for job, m in zip(jobs, metrics)]
+
+
 def run_batch(jobs: Sequence[Job]) -> list[dict]:
-    """Fly a batch of jobs, one after another; one row per job, in order."""
+    """Fly a batch of jobs: together where they can be (:func:`fly_group`), else one
+    after another (:func:`fly_job`); one row per job, in order."""
+    rows: list = [None] * len(jobs)
+    groups: dict = {}
     twins: OrderedDict = OrderedDict()
-    return [fly_job(job, twins) for job in jobs]
+    for pos, job in enumerate(jobs):
+        key = group_key(job)
+        if key is None:
+            rows[pos] = fly_job(job, twins)
+        else:
+            groups.setdefault(key, []).append(pos)
+    for positions in groups.values():
+        for i in range(0, len(positions), MAX_FLOWN_AT_ONCE // 2):
+            part = positions[i:i + MAX_FLOWN_AT_ONCE // 2]
+            group = [jobs[p] for p in part]
+            try:
+                flown = fly_group(group)
+            except Exception:                      # each flight its own row or error
+                flown = [fly_job(job, twins) for job in group]
+            for p, row in zip(part, flown):
+                rows[p] = row
+    return rows

@@ -27,8 +27,10 @@ BATCH_TARGET_S = 300.0
 #: ... and there are at least this many batches per worker (for balance).
 BATCHES_PER_WORKER = 4
 MAX_BATCH = 500
-#: A rough pace of the per-flight engine (flight seconds per wall second, one core).
+#: Rough paces (flight seconds per wall second, one core) of a flight flown alone and of
+#: a flight among hundreds flown at once (engine.run_batch, paper profile).
 ASSUMED_RTF = 4.0
+ASSUMED_RTF_BATCHED = 200.0
 
 
 def check_variants(spec: CampaignSpec) -> dict[str, str]:
@@ -48,7 +50,8 @@ def check_variants(spec: CampaignSpec) -> dict[str, str]:
 
 
 def default_batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
-    per_flight = spec.duration_s * (2 if spec.twin else 1) / ASSUMED_RTF + 0.2
+    pace = ASSUMED_RTF_BATCHED if default_engine.flown_at_once(spec) else ASSUMED_RTF
+    per_flight = spec.duration_s * (2 if spec.twin else 1) / pace + 0.2 / pace
     by_time = max(1, int(BATCH_TARGET_S / per_flight))
     by_balance = max(1, math.ceil(todo / (max(workers, 1) * BATCHES_PER_WORKER)))
     return max(1, min(by_time, by_balance, MAX_BATCH))
