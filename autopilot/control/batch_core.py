@@ -9,11 +9,13 @@ switching), eq. 42 with its guard (:class:`~autopilot.control.allocation.
 EffectivenessWeightedAllocator`), the probe of failed rotors and the FDI
 (:mod:`.batch_fdi`).  The decisions taken only when an estimate moves are taken by the
 scalar modules themselves, per flight, when its estimate has moved: the allocation
-matrix and authority level of each flight are its own scalar allocator's plan, and
-whether yaw is held is its own :class:`~autopilot.control.yaw_authority.
-YawAuthorityMonitor`'s judgement.  What the batch does not fly (yaw given up, the
-constrained allocation, the manual FDI mode) it hands over: :meth:`scalar_core` gives
-a :class:`FlightCore` in the flight's exact state, which flies the flight on.
+matrix and authority level of each flight are the scalar allocator's plan for its ``w``
+(a pure function of ``w``, kept per ``w``), and whether yaw is held is the judgement of
+the flight's own :class:`~autopilot.control.yaw_authority.YawAuthorityMonitor` (its
+scalar core is made when its estimate first leaves all ones).  What the batch does not
+fly (yaw given up, the constrained allocation, the manual FDI mode) it hands over:
+:meth:`scalar_core` gives a :class:`FlightCore` in the flight's exact state, which flies
+the flight on.
 
 Where the arithmetic is the scalar modules' written again on arrays, the two are
 tested against each other (``tests/test_batch_core.py``: every output of every flight
@@ -67,9 +69,13 @@ class BatchedFlightCore:
         self.vehicle, self.params, self.n = vehicle, controller, n_flights
         design = design if design is not None else design_controller(vehicle, controller)
         self.design = design
-        # one scalar core per flight: its allocator plans and its monitor judges yaw
-        self.cores = [FlightCore(vehicle, controller, design) for _ in range(n_flights)]
-        smc = self.cores[0].smc
+        # a scalar core of this design: its allocator plans eq. 42 for every flight (a
+        # plan is a pure function of w, kept per w); a flight's own scalar core is made
+        # when it needs one (its yaw monitor judges a w that is not all ones; a hand-over)
+        self._template = FlightCore(vehicle, controller, design)
+        self._cores: dict = {}
+        self._plans: dict = {}
+        smc = self._template.smc
         self._switching = smc.switching
         self._K = smc._K
         self._M_c, self._M_y = smc._M_c, smc._M_y
@@ -81,11 +87,11 @@ class BatchedFlightCore:
         self.fdi = BatchedRotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s,
                                         n_flights, controller.period_s)
         self.fdi_mode = "estimate"
-        self._trim = self.cores[0]._trim[:, None]
+        self._trim = self._template._trim[:, None]
         self._failed_below = controller.fdi.failed_below
-        self._probe = self.cores[0]._probe
+        self._probe = self._template._probe
         self._g = vehicle.g
-        al = self.cores[0].allocator
+        al = self._template.allocator
         self._u_min, self._u_max = al.u_min, al.u_max
         self._buf = np.zeros((self._n_a + N_OUTPUTS, n_flights))
         self._engaged = np.zeros(n_flights, dtype=bool)
@@ -98,6 +104,13 @@ class BatchedFlightCore:
         self.yaw_free = np.zeros(n_flights, dtype=bool)
         #: flight -> the yaw monitor's judgement that gave yaw up (to hand it over)
         self.handed_over: dict = {}
+
+    def core(self, j: int) -> FlightCore:
+        """Flight ``j``'s own scalar core (made the first time it is asked for)."""
+        core = self._cores.get(j)
+        if core is None:
+            core = self._cores[j] = FlightCore(self.vehicle, self.params, self.design)
+        return core
 
     # -------------------------------------------------------------- engaging
 
@@ -122,7 +135,7 @@ class BatchedFlightCore:
         """Start every flight bumplessly at its state ``X`` (``(12, N)``)."""
         self._engage_smc(self._design_state(X, X[5]), np.ones(self.n, dtype=bool))
         self.fdi.reset()
-        for core in self.cores:
+        for core in self._cores.values():
             if core.yaw_monitor is not None:
                 core.yaw_monitor.reset()
         self._judged_w[:] = np.nan
@@ -147,7 +160,7 @@ class BatchedFlightCore:
     def _judge_yaw(self, w: np.ndarray) -> None:
         """Each flight's monitor judges its ``w`` when it moved enough to be judged again
         (``YawAuthorityMonitor._needs_judging``, on arrays)."""
-        monitor = self.cores[0].yaw_monitor
+        monitor = self._template.yaw_monitor
         if monitor is None:
             return
         old = self._judged_w
@@ -157,7 +170,7 @@ class BatchedFlightCore:
                            axis=0)
         due = np.where(never, np.any(w < 1.0, axis=0), moved) & ~self.yaw_free
         for j in np.nonzero(due)[0]:
-            authority = self.cores[j].yaw_monitor.update(tuple(w[:, j].tolist()))
+            authority = self.core(j).yaw_monitor.update(tuple(w[:, j].tolist()))
             self._judged_w[:, j] = w[:, j]
             if authority.mode == YAW_FREE:
                 self.yaw_free[j] = True
@@ -173,12 +186,19 @@ class BatchedFlightCore:
                                              | ((w == 0.0) != (old == 0.0)), axis=0)
         due &= ~self.yaw_free                  # a flight handed over is its scalar core's
         for j in np.nonzero(due)[0]:
-            plan, rows, authority = self.cores[j].allocator.replan(w[:, j].tolist())
-            matrix = np.zeros((8, 4))
-            matrix[:, list(rows)] = plan
+            key = tuple(w[:, j].tolist())
+            known = self._plans.get(key)
+            if known is None:
+                plan, rows, authority = self._template.allocator.replan(key)
+                matrix = np.zeros((8, 4))
+                matrix[:, list(rows)] = plan
+                known = self._plans[key] = (matrix, AUTHORITY_CODES[authority])
+                if len(self._plans) > 4096:                  # bounded: the oldest go
+                    del self._plans[next(iter(self._plans))]
+            matrix, authority = known
             self._matrix[j] = matrix
             self._plan_w[:, j] = w[:, j]
-            self._authority[j] = AUTHORITY_CODES[authority]
+            self._authority[j] = authority
 
     def _attitude_demand(self, X: np.ndarray, ref: Reference) -> tuple:
         """The x-y PD of every flight (``position.attitude_demand``, on arrays)."""
@@ -276,7 +296,9 @@ class BatchedFlightCore:
         that gave yaw up in this period's :meth:`step`, fly this period with
         ``core.fly_period(state, omega_meas, ref, dt, w, batch.handed_over[j])`` (the
         FDI and the monitor have run), and the next ones with ``core.step``."""
-        core = self.cores[j]
+        core = self.core(j)
+        if not np.isnan(self._plan_w[0, j]):         # its allocator: the batch's last plan
+            core.allocator.replan(self._plan_w[:, j].tolist())
         smc = core.smc
         smc._buf[:] = self._buf[:, j]
         smc.engaged = bool(self._engaged[j])
