@@ -19,7 +19,7 @@ flight flown, twins included: the flights of one seed share theirs), the ratio t
 single-flight runner, the workers' peak RSS, and what 10,000 flights of 95 s would take
 at that pace (the project's target: 15 minutes on 2 cores).  The paper profile flies in
 groups (``sim_bridge.campaign.engine.run_batch``), so the batch size matters: by
-default the runner's (up to 500 flights).
+default the runner's (up to 1,250 flights).
 
 ``memory`` runs a campaign of each size in a fresh process (short flights, no twins:
 the number of flights is what is measured, not their length) and prints the peak RSS

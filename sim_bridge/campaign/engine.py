@@ -204,7 +204,7 @@ def fly_job(job: Job, twins: OrderedDict | None = None) -> dict:
 
 
 #: The most flights (twins included) flown at once; a larger group is flown in parts.
-MAX_FLOWN_AT_ONCE = 1000
+MAX_FLOWN_AT_ONCE = 2500
 
 
 def flown_at_once(spec) -> bool:

@@ -27,10 +27,12 @@ BATCH_TARGET_S = 300.0
 #: ... and there are at least this many batches per worker (for balance).
 BATCHES_PER_WORKER = 4
 MAX_BATCH = 500
+#: ... or this many where every flight flies in a group (a worker flies them at once).
+MAX_BATCH_GROUPED = 1250
 #: Rough paces (flight seconds per wall second, one core) of a flight flown alone and of
 #: a flight among hundreds flown at once (engine.run_batch, paper profile).
 ASSUMED_RTF = 4.0
-ASSUMED_RTF_BATCHED = 200.0
+ASSUMED_RTF_BATCHED = 400.0
 
 
 def check_variants(spec: CampaignSpec) -> dict[str, str]:
@@ -50,11 +52,14 @@ def check_variants(spec: CampaignSpec) -> dict[str, str]:
 
 
 def default_batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
-    pace = ASSUMED_RTF_BATCHED if default_engine.flown_at_once(spec) else ASSUMED_RTF
-    per_flight = spec.duration_s * (2 if spec.twin else 1) / pace + 0.2 / pace
+    grouped = default_engine.flown_at_once(spec)
+    pace = ASSUMED_RTF_BATCHED if grouped else ASSUMED_RTF
+    # a flight and its share of the twin its failure cases share
+    twin_share = 1.0 / max(spec.n_failure_cases, 1) if spec.twin else 0.0
+    per_flight = spec.duration_s * (1.0 + twin_share) / pace + 0.2 / pace
     by_time = max(1, int(BATCH_TARGET_S / per_flight))
     by_balance = max(1, math.ceil(todo / (max(workers, 1) * BATCHES_PER_WORKER)))
-    return max(1, min(by_time, by_balance, MAX_BATCH))
+    return max(1, min(by_time, by_balance, MAX_BATCH_GROUPED if grouped else MAX_BATCH))
 
 
 @dataclass
