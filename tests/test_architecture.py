@@ -2,8 +2,9 @@
 
 - The shared layer (``octo_common``) imports none of the three programs' packages.
 - The plant simulator (``sim_bridge``) imports nothing of the flight controller; the
-  in-process runner (``sim_bridge/offline.py``) and ``octo-sim offline`` fly the pure core
-  (``autopilot.control``, ``autopilot.estimation``), and nothing else of ``autopilot``.
+  in-process runners (``sim_bridge/offline.py``, ``sim_bridge/batch/runner.py``) and
+  ``octo-sim offline`` fly the pure core (``autopilot.control``,
+  ``autopilot.estimation``), and nothing else of ``autopilot``.
 - The ground tools (``gcs_tools``) import only the shared layer.
 - The simulator process does not even load the autopilot.
 """
@@ -19,10 +20,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PROGRAMS = ("autopilot", "sim_bridge", "gcs_tools", "octo_common")
-#: sim_bridge modules that fly the flight controller's pure core in process
+#: sim_bridge modules (paths in sim_bridge/) that fly the flight controller's pure core
+#: in process
 CORE_USERS = {"offline.py", "offline_estimation.py", "cli.py", "sitl.py",
-              "engine.py",      # sim_bridge/campaign/engine.py: a campaign's flights
-              "coverage.py"}    # octo-sim coverage: the hover LP and in-process flights
+              "campaign/engine.py",     # a campaign's flights
+              "batch/runner.py",        # many flights at once on the batched core
+              "coverage.py"}            # octo-sim coverage: the hover LP and its flights
 #: the flight controller's pure core: the control law and the estimator
 PURE_CORE = ("autopilot.control", "autopilot.estimation")
 
@@ -58,8 +61,9 @@ def test_the_shared_layer_imports_no_program(path):
 def test_the_simulator_imports_nothing_of_the_flight_controller(path):
     for module in imported_modules(path):
         if program_of(module) == "autopilot":
-            assert path.name in CORE_USERS and module.startswith(PURE_CORE), \
-                f"{path.name} imports {module}"
+            where = path.relative_to(ROOT / "sim_bridge").as_posix()
+            assert where in CORE_USERS and module.startswith(PURE_CORE), \
+                f"{where} imports {module}"
         assert program_of(module) != "gcs_tools", f"{path.name} imports {module}"
 
 
