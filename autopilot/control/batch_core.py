@@ -28,13 +28,13 @@ Must not: read a clock, a socket or a global; integrate a plant.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from autopilot.control.batch_fdi import BatchedRotorSpeedFdi
 from autopilot.control.core import FlightCore
+from autopilot.control.effectiveness import trim_virtual_control
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign, design_controller
 from autopilot.control.yaw_authority import YAW_FREE
 from octo_common.batch_arith import columnwise_product, sum_rows
@@ -75,21 +75,21 @@ class BatchedFlightCore:
         self._template = FlightCore(vehicle, controller, design)
         self._cores: dict = {}
         self._plans: dict = {}
-        smc = self._template.smc
-        self._switching = smc.switching
-        self._K = smc._K
-        self._M_c, self._M_y = smc._M_c, smc._M_y
-        self._phi_diag = smc._phi_diag[:, None]
-        self._gamma = smc._gamma[:, None]
+        loop = self._template.smc.loop()
+        self._switching = loop.switching
+        self._K = loop.K
+        self._M_c, self._M_y = loop.M_c, loop.M_y
+        self._phi_diag = loop.phi_diag[:, None]
+        self._gamma = loop.gamma[:, None]
         self._decay_dt, self._decay = None, None
-        self._rho, self._delta = smc.rho, smc.delta
-        self._n_a = smc._n_a
+        self._rho, self._delta = loop.rho, loop.delta
+        self._n_a = loop.n_a
         self.fdi = BatchedRotorSpeedFdi(controller.fdi, vehicle.motor_time_constant_s,
                                         n_flights, controller.period_s)
         self.fdi_mode = "estimate"
-        self._trim = self._template._trim[:, None]
+        self._trim = trim_virtual_control(vehicle)[:, None]
         self._failed_below = controller.fdi.failed_below
-        self._probe = self._template._probe
+        self._probe = self._template.probe_speed
         self._g = vehicle.g
         al = self._template.allocator
         self._u_min, self._u_max = al.u_min, al.u_max
@@ -299,22 +299,8 @@ class BatchedFlightCore:
         core = self.core(j)
         if not np.isnan(self._plan_w[0, j]):         # its allocator: the batch's last plan
             core.allocator.replan(self._plan_w[:, j].tolist())
-        smc = core.smc
-        smc._buf[:] = self._buf[:, j]
-        smc.engaged = bool(self._engaged[j])
-        f, fs = self.fdi, core.fdi
-        fs.reset()
-        if f._dt is not None:
-            fs._set_dt(f._dt)
-        fs.eta = f.eta[:, j].tolist()
-        fs._w = tuple(f.w[:, j].tolist())
-        fs._last_meas = None if f._last_meas is None else f._last_meas[:, j].tolist()
-        fs._commands = deque((tuple(c[:, j].tolist()) for c in f._commands),
-                             maxlen=fs._window())
-        fs._g = [[float(f._g[0, i, j]), float(f._g[1, i, j])] for i in range(fs.n)]
-        fs._run_raw = [tuple(f._run_samples(d, i, j) for d in (0, 1)) for i in range(fs.n)]
-        fs._since_change = f._since_change[:, j].tolist()
-        fs.changes = int(f.changes[j])
+        core.smc.restore(self._buf[:, j], self._engaged[j])
+        core.fdi.restore(self.fdi.state_of(j))
         core.fdi_mode = self.fdi_mode
-        core._last_cmd = None if self._last_cmd is None else tuple(self._last_cmd[:, j].tolist())
+        core.set_last_command(None if self._last_cmd is None else self._last_cmd[:, j].tolist())
         return core

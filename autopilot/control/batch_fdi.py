@@ -4,12 +4,12 @@ fdi.RotorSpeedFdi` vectorised over a flight axis (paper §4.1, SPEC §9).
 Every per-rotor quantity of the scalar estimator is an ``(8, N)`` array here: the
 estimates ``eta``, the last measurement, the CUSUM statistics of both directions and
 the samples since the last change; the commands of the late-command window are a ring
-of ``(8, N)`` arrays; each CUSUM run's raw samples are a ring of ``_MAX_RUN`` per rotor,
+of ``(8, N)`` arrays; each CUSUM run's raw samples are a ring of ``MAX_RUN`` per rotor,
 direction and flight.  The common path of a period (the motor-model inversion, the
 window's best command, the CUSUM steps, the smoothing) is the scalar estimator's
 arithmetic on arrays, rotor by rotor and flight by flight in the same order of
 operations; an alarm (rare: a detected change) takes the estimate to the post-change
-mean with the scalar module's own :func:`~autopilot.control.fdi._post_change_mean`, on
+mean with the scalar module's own :func:`~autopilot.control.fdi.post_change_mean`, on
 the run's samples in their order.  So each flight's estimate is the scalar one's
 (``tests/test_batch_fdi.py`` compares them on flights with faults, noise and late
 commands).
@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from autopilot.control.fdi import _MAX_RUN, _post_change_mean
+from autopilot.control.fdi import MAX_RUN, FdiState, post_change_mean
 from octo_common.params import FdiParams
 
 
@@ -55,7 +55,7 @@ class BatchedRotorSpeedFdi:
         self._last_meas: np.ndarray | None = None
         self._commands: list = []                     # oldest first, at most the window
         self._g = np.zeros((2,) + shape)
-        self._run = np.zeros((2,) + shape + (_MAX_RUN,))
+        self._run = np.zeros((2,) + shape + (MAX_RUN,))
         self._run_head = np.zeros((2,) + shape, dtype=np.intp)
         self._run_len = np.zeros((2,) + shape, dtype=np.intp)
         self._since_change = np.full(shape, math.inf)
@@ -87,7 +87,22 @@ class BatchedRotorSpeedFdi:
         """The raw samples of a CUSUM run, oldest first (as the scalar estimator's list)."""
         head, length = int(self._run_head[d, i, j]), int(self._run_len[d, i, j])
         ring = self._run[d, i, j]
-        return [float(ring[(head + m) % _MAX_RUN]) for m in range(length)]
+        return [float(ring[(head + m) % MAX_RUN]) for m in range(length)]
+
+    def state_of(self, j: int) -> FdiState:
+        """Flight ``j``'s estimator state, for its scalar estimator
+        (:meth:`RotorSpeedFdi.restore`)."""
+        return FdiState(
+            dt=self._dt, eta=tuple(self.eta[:, j].tolist()),
+            last_meas=None if self._last_meas is None
+            else tuple(self._last_meas[:, j].tolist()),
+            commands=tuple(tuple(c[:, j].tolist()) for c in self._commands),
+            cusum=tuple((float(self._g[0, i, j]), float(self._g[1, i, j]))
+                        for i in range(self.n)),
+            runs=tuple((self._run_samples(0, i, j), self._run_samples(1, i, j))
+                       for i in range(self.n)),
+            since_change=tuple(self._since_change[:, j].tolist()),
+            changes=int(self.changes[j]))
 
     def update(self, measured: np.ndarray, commanded: np.ndarray, dt: float) -> np.ndarray:
         """Take the ``(8, N)`` rotor speeds measured now and the commands applied over the
@@ -140,7 +155,7 @@ class BatchedRotorSpeedFdi:
         self._since_change = np.where(calm, n_since, self._since_change)
         for i, j in zip(*np.nonzero(alarm)):          # rare: a detected change
             d = 0 if g[0, i, j] > h else 1
-            mean, count = _post_change_mean(self._run_samples(d, i, j), float(eta[i, j]))
+            mean, count = post_change_mean(self._run_samples(d, i, j), float(eta[i, j]))
             new[i, j] = min(max(mean, 0.0), 1.0)
             self._since_change[i, j] = count
             g[:, i, j] = 0.0
@@ -160,9 +175,9 @@ class BatchedRotorSpeedFdi:
         if not mask.any():
             return
         head, length = self._run_head[d], self._run_len[d]
-        full = length == _MAX_RUN
-        pos = np.where(full, head, (head + length) % _MAX_RUN)
+        full = length == MAX_RUN
+        pos = np.where(full, head, (head + length) % MAX_RUN)
         ii, jj = np.nonzero(mask)
         self._run[d, ii, jj, pos[ii, jj]] = raw[ii, jj]
-        self._run_head[d] = np.where(mask & full, (head + 1) % _MAX_RUN, head)
+        self._run_head[d] = np.where(mask & full, (head + 1) % MAX_RUN, head)
         self._run_len[d] = np.where(mask & ~full, length + 1, length)

@@ -110,6 +110,16 @@ class FlightCore:
                                           yf.motor_lag_compensation, yf.max_lag_gain)
         self.mode = "full"
 
+    @property
+    def probe_speed(self) -> float:
+        """The speed a rotor judged failed is still spun at (rad/s)."""
+        return self._probe
+
+    def set_last_command(self, command) -> None:
+        """The command last sent to the rotors, for the FDI's next comparison (a flight
+        taken up from a batch; :meth:`engage` sets it at a start)."""
+        self._last_cmd = None if command is None else tuple(command)
+
     def engage(self, state, previous_command=None) -> None:
         """Start (or restart) the controller bumplessly at ``state``; ``previous_command`` is
         what the rotors were last told (for the FDI's first comparison)."""

@@ -43,14 +43,29 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 from octo_common.params import FdiParams
 
 #: Longest CUSUM run kept per rotor and direction (bounds memory; runs are short).
-_MAX_RUN = 64
+MAX_RUN = 64
 
 
-def _post_change_mean(run_raw: list, before: float) -> tuple[float, int]:
+@dataclass(frozen=True)
+class FdiState:
+    """What the estimator carries from one measurement to the next: enough to take up a
+    flight another estimator followed (a batch's hand-over, :mod:`.batch_core`)."""
+    dt: float | None
+    eta: tuple
+    last_meas: tuple | None
+    commands: tuple            # the late-command window, oldest first
+    cusum: tuple               # per rotor: (upward, downward) statistic
+    runs: tuple                # per rotor: (upward, downward) raw samples of the run
+    since_change: tuple
+    changes: int
+
+
+def post_change_mean(run_raw: list, before: float) -> tuple[float, int]:
     """Mean and count of the raw samples after the change that raised an alarm.
 
     Walking back from the newest sample, a sample belongs to the new level while it is
@@ -118,6 +133,21 @@ class RotorSpeedFdi:
         ts = self.params.smoothing_time_s
         self._alpha = dt / (ts + dt) if ts > 0.0 else 1.0
 
+    def restore(self, state: FdiState) -> None:
+        """Take up where ``state`` left off (the estimate, the window, the change
+        detector)."""
+        self.reset()
+        if state.dt is not None:
+            self._set_dt(state.dt)
+        self.eta = list(state.eta)
+        self._w = tuple(min(max(e, 0.0), 1.0) ** 2 for e in self.eta)
+        self._last_meas = None if state.last_meas is None else list(state.last_meas)
+        self._commands = deque(state.commands, maxlen=self._window())
+        self._g = [list(pair) for pair in state.cusum]
+        self._run_raw = [(list(up), list(down)) for up, down in state.runs]
+        self._since_change = list(state.since_change)
+        self.changes = state.changes
+
     def add_command(self, commanded) -> None:
         """A command applied over a period that brought no measurement: kept in the window,
         so that the next measurement is judged against it too (it may reflect it)."""
@@ -169,7 +199,7 @@ class RotorSpeedFdi:
                 run_raw = self._run_raw[i][d]
                 if gd > 0.0:
                     g[d] = gd
-                    if len(run_raw) == _MAX_RUN:
+                    if len(run_raw) == MAX_RUN:
                         del run_raw[0]
                     run_raw.append(raw)
                     alarm = alarm or gd > h
@@ -179,7 +209,7 @@ class RotorSpeedFdi:
                         run_raw.clear()
             if alarm:
                 d = 0 if g[0] > h else 1
-                mean, count = _post_change_mean(self._run_raw[i][d], est)
+                mean, count = post_change_mean(self._run_raw[i][d], est)
                 new = min(max(mean, 0.0), 1.0)
                 self._since_change[i] = count
                 for dd in (0, 1):

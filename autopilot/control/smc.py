@@ -31,6 +31,7 @@ Must not: design gains (sliding_surface.py does) or allocate.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,6 +52,23 @@ def implicit_switching_term(c: np.ndarray, rho: float, delta: float, dt: float) 
     b = delta + dt * rho - c_norm
     sigma = 0.5 * (-b + math.sqrt(b * b + 4.0 * c_norm * delta))
     return (-rho * sigma / (c_norm * (sigma + delta))) * c
+
+
+@dataclass(frozen=True)
+class SmcLoop:
+    """The running controller's matrices (for a batch of flights, :mod:`.batch_core`):
+    ``K`` gives ``[L_a x_a + L_c y_c; s_a]`` from the buffer ``[x_c; x; y_c]``, ``M_c``
+    and ``M_y`` the bumpless start, ``phi_diag`` and ``gamma`` the diagonals of
+    ``Phi_a`` and ``Gamma``."""
+    K: np.ndarray
+    M_c: np.ndarray
+    M_y: np.ndarray
+    phi_diag: np.ndarray
+    gamma: np.ndarray
+    rho: float
+    delta: float
+    n_a: int
+    switching: str
 
 
 class SlidingModeController:
@@ -82,6 +100,17 @@ class SlidingModeController:
         self._buf = np.zeros(n_a + m)                    # [x_c; x; y_c]
         self.s_a = np.zeros(m)
         self.engaged = False
+
+    def loop(self) -> SmcLoop:
+        """This controller's matrices and switching (read-only copies)."""
+        return SmcLoop(self._K.copy(), self._M_c.copy(), self._M_y.copy(),
+                       self._phi_diag.copy(), self._gamma.copy(), self.rho, self.delta,
+                       self._n_a, self.switching)
+
+    def restore(self, buffer, engaged: bool) -> None:
+        """Take up a controller's states ``[x_c; x; y_c]`` (a batch's hand-over)."""
+        self._buf[:] = buffer
+        self.engaged = bool(engaged)
 
     @property
     def x_c(self) -> np.ndarray:
