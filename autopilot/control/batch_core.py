@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control.batch_fdi import BatchedRotorSpeedFdi
-from autopilot.control.core import FlightCore
+from autopilot.control.core import FlightCore, fdi_period
 from autopilot.control.effectiveness import trim_virtual_control
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign, design_controller
 from autopilot.control.yaw_authority import YAW_FREE
@@ -145,12 +145,7 @@ class BatchedFlightCore:
     # -------------------------------------------------------------- a period
 
     def _effectiveness(self, omega_meas, dt: float) -> np.ndarray:
-        if omega_meas is not None and self._last_cmd is not None:
-            w = self.fdi.update(omega_meas, self._last_cmd, dt)
-        else:
-            if self._last_cmd is not None:
-                self.fdi.add_command(self._last_cmd)
-            w = self.fdi.w
+        w = fdi_period(self.fdi, omega_meas, self._last_cmd, dt)
         if self.fdi_mode == "estimate":
             return w
         if self.fdi_mode == "off":

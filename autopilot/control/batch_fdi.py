@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from autopilot.control.fdi import MAX_RUN, FdiState, post_change_mean
+from autopilot.control.fdi import MAX_RUN, FdiState, post_change_mean, step_constants
 from octo_common.params import FdiParams
 
 
@@ -63,15 +63,7 @@ class BatchedRotorSpeedFdi:
 
     def _set_dt(self, dt: float) -> None:
         self._dt = dt
-        if self.tau > 0.0:
-            a = math.exp(-dt / self.tau)
-            self._a = a
-            self._noise_gain = math.sqrt(1.0 + a * a) / (1.0 - a)
-        else:
-            self._a = 0.0
-            self._noise_gain = 1.0
-        ts = self.params.smoothing_time_s
-        self._alpha = dt / (ts + dt) if ts > 0.0 else 1.0
+        self._a, self._noise_gain, self._alpha = step_constants(dt, self.tau, self.params)
 
     def add_command(self, commanded: np.ndarray) -> None:
         """A command applied over a period that brought no measurement (kept in the

@@ -58,6 +58,18 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def fdi_period(fdi, omega_meas, last_command, dt: float):
+    """The FDI's estimate this period: updated from the rotor speeds measured now against
+    the last command, or, without a measurement (a lost state), the estimate held and the
+    command kept in its window (the next measurement may reflect it).  ``fdi`` is a
+    :class:`RotorSpeedFdi` or its batched form (:mod:`.batch_fdi`)."""
+    if omega_meas is not None and last_command is not None:
+        return fdi.update(omega_meas, last_command, dt)
+    if last_command is not None:
+        fdi.add_command(last_command)
+    return fdi.w
+
+
 class FlightCore:
     def __init__(self, vehicle: VehicleParams, controller: ControllerParams,
                  design: ControllerDesign | None = None):
@@ -140,13 +152,7 @@ class FlightCore:
     def effectiveness(self, omega_meas, dt: float) -> tuple:
         """The ``W`` for this period: the FDI's estimate from the rotor speeds measured now
         (held when there is no new measurement), or the manual values, or all healthy."""
-        if omega_meas is not None and self._last_cmd is not None:
-            w = self.fdi.update(omega_meas, self._last_cmd, dt)
-        else:
-            if self._last_cmd is not None:
-                # no measurement (a lost state): the next one may reflect this command
-                self.fdi.add_command(self._last_cmd)
-            w = self.fdi.w
+        w = fdi_period(self.fdi, omega_meas, self._last_cmd, dt)
         if self.fdi_mode == "estimate":
             return w
         if self.fdi_mode == "manual":

@@ -65,6 +65,19 @@ class FdiState:
     changes: int
 
 
+def step_constants(dt: float, tau: float, params: FdiParams) -> tuple[float, float, float]:
+    """For a time step ``dt``: the motor model's ``a = exp(-dt / tau)`` (0 without a
+    lag), the raw estimate's noise gain ``sqrt(1 + a^2) / (1 - a)`` and the smoothing
+    filter's gain ``dt / (smoothing_time_s + dt)``."""
+    if tau > 0.0:
+        a = math.exp(-dt / tau)
+        gain = math.sqrt(1.0 + a * a) / (1.0 - a)
+    else:
+        a, gain = 0.0, 1.0
+    ts = params.smoothing_time_s
+    return a, gain, (dt / (ts + dt) if ts > 0.0 else 1.0)
+
+
 def post_change_mean(run_raw: list, before: float) -> tuple[float, int]:
     """Mean and count of the raw samples after the change that raised an alarm.
 
@@ -123,15 +136,7 @@ class RotorSpeedFdi:
     def _set_dt(self, dt: float) -> None:
         self._dt = dt
         self._commands = deque(self._commands, maxlen=self._window())
-        if self.tau > 0.0:
-            a = math.exp(-dt / self.tau)
-            self._a = a
-            self._noise_gain = math.sqrt(1.0 + a * a) / (1.0 - a)
-        else:
-            self._a = 0.0
-            self._noise_gain = 1.0
-        ts = self.params.smoothing_time_s
-        self._alpha = dt / (ts + dt) if ts > 0.0 else 1.0
+        self._a, self._noise_gain, self._alpha = step_constants(dt, self.tau, self.params)
 
     def restore(self, state: FdiState) -> None:
         """Take up where ``state`` left off (the estimate, the window, the change
