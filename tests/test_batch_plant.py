@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 
 import numpy as np
@@ -13,6 +14,7 @@ from octo_common.params import load_params
 from octo_common.scenario import FaultEvent
 from sim_bridge.batch.plant import NOISE_BLOCK, BatchedPlant
 from sim_bridge.plant import OctorotorPlant
+from sim_bridge.tumbling import TUMBLING_COS_THETA
 
 PERIOD = 0.0025
 
@@ -99,22 +101,28 @@ def test_a_batch_flies_each_flight_as_the_scalar_plant(profile):
 
 def test_touchdown_and_tumbling_in_a_batch():
     """With a ground: one flight falls with its motors off and lands (its impact speed),
-    one tumbles (past the scalar plant's quaternion limit) and falls, one hovers."""
+    one rolls past 80 degrees and falls, one hovers, and one pitches past the scalar
+    plant's tumbling limit (integrated on a quaternion) and falls."""
+    pitch = np.array(load_params(profile="paper").vehicle.pitch_signs)
+
     def commands(k, X, batch):
         hover = np.sqrt(batch._g / (8.0 * batch._k_t))
         cmd = np.tile(hover, (8, 1))
         cmd[:, 0] = 0.0                                   # motors off: falls 5 m
-        if k < 200:                                       # a hard roll: tumbles
+        if k < 200:                                       # a hard roll
             cmd[:4, 1] *= 1.3
             cmd[4:, 1] *= 0.2
+        if k < 120:                                       # a hard pitch: tumbles
+            cmd[:, 3] *= np.where(pitch > 0, 1.3, 0.2)
         return cmd
-    tilted = False
-    for _, scalar, batch in fly_both("paper", 3, 1600, ground=True, commands=commands):
-        tilted = tilted or abs(batch.X[3, 1]) > np.radians(80.0)
+    rolled = tumbled = False
+    for _, scalar, batch in fly_both("paper", 4, 1600, ground=True, commands=commands):
+        rolled = rolled or abs(batch.X[3, 1]) > np.radians(80.0)
+        tumbled = tumbled or math.cos(scalar[3].state[4]) < TUMBLING_COS_THETA
         for j, pl in enumerate(scalar):
             assert_allclose(batch.X[:, j], pl.state, rtol=0, atol=1e-9)
             assert bool(batch.on_ground[j]) == pl.on_ground
-    assert tilted
+    assert rolled and tumbled
     assert batch.on_ground[0] and scalar[0].last_impact_speed > 9.0
     assert batch.last_impact_speed[0] == pytest.approx(scalar[0].last_impact_speed, abs=1e-9)
     assert batch.last_impact_t[0] == pytest.approx(scalar[0].last_impact_t, abs=1e-12)

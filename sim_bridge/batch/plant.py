@@ -214,7 +214,9 @@ class BatchedPlant:
         t0 = self.t
         X = self.X
         tumbling = np.nonzero(np.cos(X[4]) < TUMBLING_COS_THETA)[0]
-        x, y, z, phi, th, psi, vx, vy, vz, p, q, r = X
+        # a copy: the substep adds in place (``x += ...`` on arrays), and X must stay
+        # this step's start (the tumbling flights start from it; a failed step keeps it)
+        x, y, z, phi, th, psi, vx, vy, vz, p, q, r = X.copy()
         on_ground = self.on_ground.copy()
         impact_speed = np.full(self.n, np.nan)
         impact_t = np.full(self.n, np.nan)
