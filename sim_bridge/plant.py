@@ -79,7 +79,8 @@ def rk4_substep(x, y, z, phi, th, psi, vx, vy, vz, p, q, r, s1, s2, s4, wp, wq, 
 
     Written on plain arithmetic so that the same expressions integrate one flight on
     Python floats (``sin``, ``cos``: :mod:`math`'s) and a batch of flights on numpy arrays
-    (:mod:`sim_bridge.batch.plant`, with numpy's)."""
+    (:mod:`sim_bridge.batch.plant`, with :class:`octo_common.batch_trig.PairedTrig`'s,
+    which needs each ``cos(a)`` right after the ``sin(a)`` of the same angle)."""
     g, c_p, c_q, c_r, k_r = consts
     ft1, fp1, fq1, fr1, gp1, gq1 = s1
     ft2, fp2, fq2, fr2, gp2, gq2 = s2

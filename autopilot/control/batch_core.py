@@ -38,6 +38,7 @@ from autopilot.control.effectiveness import trim_virtual_control
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign, design_controller
 from autopilot.control.yaw_authority import YAW_FREE
 from octo_common.batch_arith import columnwise_product, sum_rows
+from octo_common.batch_trig import sincos
 from octo_common.flight_log import AUTHORITY_CODES
 from octo_common.params import ControllerParams
 from octo_common.scenario import Reference
@@ -201,7 +202,7 @@ class BatchedFlightCore:
         e_x, e_y = ref.x - X[0], ref.y - X[1]
         v_x, v_y = X[6] - ref.vx, X[7] - ref.vy
         psi = X[5]
-        c, s = np.cos(psi), np.sin(psi)
+        s, c = sincos(psi)
         ef, er = c * e_x + s * e_y, -s * e_x + c * e_y
         vf, vr = c * v_x + s * v_y, -s * v_x + c * v_y
         out_f = params.kp[0] * ef - params.kd[0] * vf

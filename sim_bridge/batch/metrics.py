@@ -21,16 +21,8 @@ import math
 
 import numpy as np
 
-from octo_common.flight_log import AUTHORITY_CODES, COLUMNS, wrap_pi
+from octo_common.flight_log import AUTHORITY_CODES, wrap_pi
 from octo_common.metrics import DETECTION_TOLERANCE
-
-_I = {c: i for i, c in enumerate(COLUMNS)}
-_OMEGA = [_I[f"omega{r}"] for r in range(1, 9)]
-_W_EST = [_I[f"w_est{r}"] for r in range(1, 9)]
-_W_TRUE = [_I[f"w_true{r}"] for r in range(1, 9)]
-_POS = [_I[c] for c in ("x", "y", "z")]
-_REF = [_I[c] for c in ("x_ref", "y_ref", "z_ref")]
-_ATT = [_I[c] for c in ("phi", "theta", "psi")]
 
 
 class MetricsSink:
@@ -63,36 +55,46 @@ class MetricsSink:
         self._f_t = np.array([k[2] for k in known], dtype=float)
         self._f_true = np.array([k[3] for k in known], dtype=float)
         self._f_latency = np.full(len(known), np.nan)
+        self._f_open = np.ones(len(known), dtype=bool)     # not detected yet
+        self._cols = np.arange(n)
+        has = self.twins >= 0
+        self._any_twin = bool(has.any())
+        self._twin_j, self._twin_k = np.nonzero(has)[0], self.twins[has]
 
-    def period(self, rows: np.ndarray, row: np.ndarray, live: np.ndarray) -> None:
-        t = float(row[0, 0])
+    def period(self, rows: np.ndarray, p, live: np.ndarray) -> None:
+        """Take one period's rows (a :class:`~sim_bridge.batch.runner.PeriodRows`) of the
+        flights ``live``."""
+        t = p.t
         if self.t[1] is None:
             self.t[0 if self.t[0] is None else 1] = t
-        idx = np.nonzero(live)[0]
-        r = row[:, idx]
-        self.max_omega[idx] = np.maximum(self.max_omega[idx], r[_OMEGA].max(axis=0))
-        sat = r[_I["saturated"]] > 0.5
+        X, w_est, w_true = p.X, p.w_est, p.w_true
+        if live.all():                       # the usual period: no copies of the rows
+            idx = slice(None)
+            cols = self._cols
+        else:
+            idx = cols = np.nonzero(live)[0]
+            X, w_est, w_true = X[:, idx], w_est[:, idx], w_true[:, idx]
+        self.max_omega[idx] = np.maximum(self.max_omega[idx], p.omega[:, idx].max(axis=0))
+        sat = p.saturated[idx] > 0.5
         if self.ground:
-            sat &= ~((r[_I["z"]] >= -1e-6) & (np.abs(r[_I["vz"]]) < 1e-6))
+            sat &= ~((X[2] >= -1e-6) & (np.abs(X[8]) < 1e-6))
         self.saturated[idx] += sat
-        codes = r[_I["authority"]].astype(np.intp)
-        np.add.at(self.authority, (codes, idx), 1)
-        self.track_sq[idx] += ((r[_POS[0]] - r[_REF[0]]) ** 2 + (r[_POS[1]] - r[_REF[1]]) ** 2
-                               + (r[_POS[2]] - r[_REF[2]]) ** 2)
+        self.authority[p.authority[idx].astype(np.intp), cols] += 1
+        x_ref, y_ref, z_ref = p.ref
+        self.track_sq[idx] += (X[0] - x_ref) ** 2 + (X[1] - y_ref) ** 2 + (X[2] - z_ref) ** 2
         # the deviation from the twin, while the twin flies (deviation_series)
-        tw = self.twins[idx]
-        has = tw >= 0
-        if has.any():
-            j, k = idx[has], tw[has]
-            ok = live[k]
-            j, k = j[ok], k[ok]
-            dpos = np.sqrt(sum((row[c, j] - row[c, k]) ** 2 for c in _POS))
-            datt = np.degrees(np.max(np.abs([wrap_pi(row[c, j] - row[c, k]) for c in _ATT]),
+        if self._any_twin:
+            j, k = self._twin_j, self._twin_k
+            if not live.all():
+                ok = live[j] & live[k]
+                j, k = j[ok], k[ok]
+            P = p.X
+            dpos = np.sqrt(sum((P[c, j] - P[c, k]) ** 2 for c in range(3)))
+            datt = np.degrees(np.max(np.abs([wrap_pi(P[c, j] - P[c, k]) for c in range(3, 6)]),
                                      axis=0))
             self.max_dpos[j] = np.fmax(self.max_dpos[j], dpos)
             self.max_datt[j] = np.fmax(self.max_datt[j], datt)
         # false alarms (fdi_false_alarms): healthy rotors whose estimate fell
-        w_true, w_est = r[_W_TRUE], r[_W_EST]
         healthy = w_true >= 1.0
         self.lowest[idx] = np.minimum(self.lowest[idx],
                                       np.where(healthy, w_est, np.inf).min(axis=0))
@@ -102,12 +104,14 @@ class MetricsSink:
         self.episodes[idx] += (alarm & ~prev).sum(axis=0)
         self._prev_alarm[:, idx] = alarm
         # the first period at or after each fault whose estimate is near the truth
-        open_ = np.isnan(self._f_latency) & live[self._f_flight] & (t >= self._f_t - 1e-9)
-        if open_.any():
-            f = np.nonzero(open_)[0]
-            est = row[np.array(_W_EST)[self._f_rotor[f]], self._f_flight[f]]
-            hit = np.abs(est - self._f_true[f]) <= DETECTION_TOLERANCE
-            self._f_latency[f[hit]] = t - self._f_t[f[hit]]
+        if self._f_open.any():
+            open_ = self._f_open & live[self._f_flight] & (t >= self._f_t - 1e-9)
+            if open_.any():
+                f = np.nonzero(open_)[0]
+                est = p.w_est[self._f_rotor[f], self._f_flight[f]]
+                hit = np.abs(est - self._f_true[f]) <= DETECTION_TOLERANCE
+                self._f_latency[f[hit]] = t - self._f_t[f[hit]]
+                self._f_open[f[hit]] = False
 
     def _step(self) -> float:
         t0, t1 = self.t

@@ -29,6 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from octo_common.batch_arith import sum_rows
+from octo_common.batch_trig import PairedTrig
 from octo_common.params import PlantParams
 from octo_common.scenario import FaultEvent
 from octo_common.vehicle import VehicleParams
@@ -223,13 +224,15 @@ class BatchedPlant:
         zero = np.zeros(self.n)
         wp = wq = wr = zero
         k = 0
+        trig = PairedTrig()
         with np.errstate(all="ignore"):
             for j in range(n):
                 if self._any_gust:
                     wp, wq, wr = self._gust(t0 + offsets[j])
                 (x, y, z, phi, th, psi, vx, vy, vz, p, q, r) = rk4_substep(
                     x, y, z, phi, th, psi, vx, vy, vz, p, q, r, stage[k], stage[k + 1],
-                    stage[k + 2], wp, wq, wr, h, hh, h6, h2_6, self._consts, np.sin, np.cos)
+                    stage[k + 2], wp, wq, wr, h, hh, h6, h2_6, self._consts, trig.sin,
+                    trig.cos)
                 k += 2
                 if self._ground:
                     rest = (z >= 0.0) & (vz >= 0.0)

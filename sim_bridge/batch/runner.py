@@ -55,6 +55,25 @@ def batchable(params: Params) -> str | None:
     return None
 
 
+@dataclass(frozen=True)
+class PeriodRows:
+    """One period's log rows of every flight, by their :data:`~octo_common.flight_log.
+    COLUMNS` (flights are columns; ``ref`` is the position demand all share)."""
+    t: float
+    X: np.ndarray            # (12, N)
+    omega: np.ndarray        # (8, N)
+    w_est: np.ndarray        # (8, N)
+    ref: tuple               # (x_ref, y_ref, z_ref)
+    att: np.ndarray          # (3, N)
+    nu: np.ndarray           # (4, N)
+    cmd: np.ndarray          # (8, N)
+    w_true: np.ndarray       # (8, N)
+    saturated: np.ndarray    # (N,) 0/1
+    authority: np.ndarray    # (N,) AUTHORITY_CODES
+    mode: np.ndarray         # (N,) MODE_CODES
+    spin: np.ndarray         # (N,)
+
+
 @dataclass
 class Outcome:
     """How a flight of a batch ended: its loss, impact speed, final state and rows."""
@@ -71,7 +90,11 @@ class LogSink:
         self._log = np.empty((steps, len(COLUMNS), n))
         self._cols = np.arange(n)
 
-    def period(self, k_rows: np.ndarray, row: np.ndarray, live: np.ndarray) -> None:
+    def period(self, k_rows: np.ndarray, p: PeriodRows, live: np.ndarray) -> None:
+        n = live.size
+        row = np.vstack((np.full(n, p.t), p.X, p.omega, p.w_est,
+                         np.broadcast_to(np.asarray(p.ref)[:, None], (3, n)), p.att, p.nu,
+                         p.cmd, p.w_true, p.saturated, p.authority, p.mode, p.spin))
         self._log[k_rows[live], :, self._cols[live]] = row[:, live].T
 
     def log(self, j: int, rows: int) -> dict:
@@ -122,17 +145,23 @@ def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
                  seeds: Sequence[int], design: ControllerDesign | None,
                  duration_s: float | None, *, fdi_mode: str, make_sink) -> list[Outcome]:
     """The batch's loop: each period's rows go to the sink ``make_sink(steps, n)`` gives
-    (``sink.period(rows_so_far, row, live)``, ``row`` ``(columns, n)``)."""
+    (``sink.period(rows_so_far, PeriodRows, live)``)."""
     n = len(scenarios)
     if n == 0 or len(params) != n:
         raise ValueError("one Params per scenario, at least one scenario")
     first = params[0]
-    for p in {id(p): p for p in params}.values():      # each distinct parameter set once
-        why = batchable(p)
-        if why is not None:
-            raise ValueError(f"cannot fly in a batch: {why}")
+    # what batchable judges (the profile's estimator, the allocation), once per distinct
+    # profile and controller: flights of a campaign have their own Params each
+    judged: set = set()
+    for p in params:
         if p.controller != first.controller or p.vehicle != first.vehicle:
             raise ValueError("the flights of a batch share the controller and its vehicle")
+        key = (id(p.profile), str(p.source))
+        if key not in judged:
+            why = batchable(p)
+            if why is not None:
+                raise ValueError(f"cannot fly in a batch: {why}")
+            judged.add(key)
     if any(s.setpoints != scenarios[0].setpoints
            or s.initial_position != scenarios[0].initial_position for s in scenarios):
         raise ValueError("the flights of a batch share the manoeuvre")
@@ -208,11 +237,9 @@ def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
                 last_mode[lost]
         flying = ~lost
         last_w[:, flying], last_mode[flying] = w_est[:, flying], mode[flying]
-        row = np.vstack((np.full(n, t), X, plant.omega, w_est,
-                         np.broadcast_to(np.array([ref.x, ref.y, ref.z])[:, None], (3, n)),
-                         att, nu, cmd, plant.w, sat, authority, mode, spin))
         live = ~done
-        sink.period(rows, row, live)
+        sink.period(rows, PeriodRows(t, X, plant.omega, w_est, (ref.x, ref.y, ref.z), att, nu,
+                                     cmd, plant.w, sat, authority, mode, spin), live)
         rows[live] += 1
         # the loss, judged on this period's state by the scalar criterion where a
         # vectorised test flags it (tilt within 1e-9 of the limit's cosine, altitude
