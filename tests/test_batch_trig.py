@@ -44,3 +44,12 @@ def test_paired_trig_keeps_the_cosine_of_the_angle_whose_sine_it_gave():
     assert_array_equal(trig.cos(b), sincos(b)[1])     # another angle: computed
     assert_array_equal(trig.cos(a), sincos(a)[1])     # the kept one
     assert_array_equal(trig.cos(a), sincos(a)[1])     # and again, computed
+
+
+def test_near_zero_the_cosine_is_the_c_librarys_bit_for_bit():
+    """Where a vehicle rests on the ground (angles of 1e-12 to 1e-3 rad) the plant's
+    ground test weighs thrust * cos(phi) * cos(theta) against the weight: the batch must
+    take the same branch as the scalar plant."""
+    rng = np.random.default_rng(2)
+    angles = rng.uniform(1e-12, 1e-3, 50000) * rng.choice([-1.0, 1.0], 50000)
+    assert_array_equal(sincos(angles)[1], [math.cos(a) for a in angles])

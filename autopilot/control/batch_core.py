@@ -98,7 +98,7 @@ class BatchedFlightCore:
         self._engaged = np.zeros(n_flights, dtype=bool)
         self._last_cmd: np.ndarray | None = None
         # per flight: the allocation plan (padded to the 4 axes) and the w it was made for
-        self._matrix = np.zeros((n_flights, 8, 4))
+        self._matrix = np.zeros((4, 8, n_flights))     # axis k: column k, (8, N)
         self._plan_w = np.full((8, n_flights), np.nan)
         self._authority = np.zeros(n_flights, dtype=np.int64)
         self._judged_w = np.full((8, n_flights), np.nan)     # the yaw monitor's last w
@@ -192,7 +192,7 @@ class BatchedFlightCore:
                 if len(self._plans) > 4096:                  # bounded: the oldest go
                     del self._plans[next(iter(self._plans))]
             matrix, authority = known
-            self._matrix[j] = matrix
+            self._matrix[:, :, j] = matrix.T
             self._plan_w[:, j] = w[:, j]
             self._authority[j] = authority
 
@@ -266,11 +266,11 @@ class BatchedFlightCore:
         nu = v_hat + self._trim
         self._plan(w)
         matrix = self._matrix
-        u = matrix[:, :, 0].T * nu[0]
+        u = matrix[0] * nu[0]
         for k in range(1, 4):
-            u += matrix[:, :, k].T * nu[k]
-        bad = ~np.all(np.isfinite(u), axis=0)
-        if bad.any():
+            u += matrix[k] * nu[k]
+        if not math.isfinite(float(u.sum())):      # rare: find the flights (or an overflow)
+            bad = ~np.all(np.isfinite(u), axis=0)
             u[:, bad] = 0.0
         out_of_range = (u < self._u_min) | (u > self._u_max)
         saturated = np.any(out_of_range & (self._plan_w > 0.0), axis=0)
@@ -278,7 +278,8 @@ class BatchedFlightCore:
         failed = w <= self._failed_below
         if failed.any():
             omega = np.where(failed, np.maximum(omega, self._probe), omega)
-        omega = np.where(self.yaw_free[None, :], 0.0, omega)
+        if self.yaw_free.any():
+            omega = np.where(self.yaw_free[None, :], 0.0, omega)
         self._last_cmd = omega
         psi_c = np.broadcast_to(ref.psi, (n,))
         return BatchOutput(omega, nu, np.vstack((phi_c, theta_c, psi_c)), w,

@@ -110,11 +110,9 @@ class BatchedRotorSpeedFdi:
         if last is None and a > 0.0:
             return self.w
         commands = self._commands
-        if len(commands) > 1:
-            stacked = np.stack(commands)
-            c_lo, c_hi = stacked.min(axis=0), stacked.max(axis=0)
-        else:
-            c_lo = c_hi = commanded
+        c_lo = c_hi = commands[0]
+        for c in commands[1:]:
+            c_lo, c_hi = np.minimum(c_lo, c), np.maximum(c_hi, c)
         p = self.params
         gain = 1.0 - a
         sigma0 = p.speed_noise_std * self._noise_gain
@@ -132,12 +130,15 @@ class BatchedRotorSpeedFdi:
         alarm = np.zeros_like(judged)
         for d, step in ((0, z - k), (1, -z - k)):
             gd = g[d] + step
-            grow = judged & (gd > 0.0)
-            reset = judged & ~(gd > 0.0)
+            positive = gd > 0.0
+            grow = judged & positive
+            reset = judged & ~positive
             g[d] = np.where(grow, gd, np.where(reset, 0.0, g[d]))
             self._append(d, grow, raw)
-            self._run_len[d][reset] = 0
-            self._run_head[d][reset] = 0
+            if reset.any():
+                keep = ~reset
+                self._run_len[d] *= keep
+                self._run_head[d] *= keep
             alarm |= grow & (gd > h)
         n_since = self._since_change + 1.0
         with np.errstate(invalid="ignore"):

@@ -32,6 +32,7 @@ import numpy as np
 
 from autopilot.control.batch_core import BatchedFlightCore
 from autopilot.control.sliding_surface import ControllerDesign
+from octo_common.batch_trig import sincos
 from octo_common.flight_log import AUTHORITY_CODES, COLUMNS, MODE_CODES
 from octo_common.loss import loss_of_vehicle
 from octo_common.metrics import Flight
@@ -213,10 +214,11 @@ def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
         ref = reference.at(t)
         meas = plant.measured_rotor_speeds()
         out = core.step(X, meas, ref, period)
-        cmd = out.omega_cmd.copy()
-        att, nu = out.attitude_demand.copy(), out.nu.copy()
-        w_est, sat = out.w_est.copy(), out.saturated.astype(float)
-        authority, mode = out.authority.astype(float), np.zeros(n)
+        cmd, att, nu, w_est = out.omega_cmd, out.attitude_demand, out.nu, out.w_est
+        sat, authority, mode = out.saturated.astype(float), out.authority.astype(float), \
+            np.zeros(n)
+        if lost.any() or out.yaw_free.any():        # rows to edit: the core's own copies
+            cmd, att, nu, w_est = cmd.copy(), att.copy(), nu.copy(), w_est.copy()
         for j in np.nonzero(out.yaw_free & ~lost)[0]:
             state_j, meas_j = tuple(X[:, j].tolist()), tuple(meas[:, j].tolist())
             if j not in handed:
@@ -229,24 +231,27 @@ def fly_outcomes(scenarios: Sequence[Scenario], params: Sequence[Params],
                                                            o.nu, o.w_est)
             sat[j], authority[j] = float(o.saturated), AUTHORITY_CODES[o.authority]
             mode[j] = MODE_CODES[o.mode]
-        spin = X[11].copy()
+        spin = X[11]                                # the plant's next state is a new array
         if lost.any():                              # flight termination: motors off
             cmd[:, lost] = motors_off[:, None]
             att[:, lost], nu[:, lost], sat[lost] = 0.0, 0.0, 0.0
             authority[lost], w_est[:, lost], mode[lost] = _NONE, last_w[:, lost], \
                 last_mode[lost]
-        flying = ~lost
-        last_w[:, flying], last_mode[flying] = w_est[:, flying], mode[flying]
+        if lost.any():
+            flying = ~lost
+            last_w[:, flying], last_mode[flying] = w_est[:, flying], mode[flying]
+        else:
+            last_w[:], last_mode[:] = w_est, mode
         live = ~done
         sink.period(rows, PeriodRows(t, X, plant.omega, w_est, (ref.x, ref.y, ref.z), att, nu,
                                      cmd, plant.w, sat, authority, mode, spin), live)
-        rows[live] += 1
+        rows += live
         # the loss, judged on this period's state by the scalar criterion where a
         # vectorised test flags it (tilt within 1e-9 of the limit's cosine, altitude
         # error within 1e-9 m of its limit, or not finite)
         with np.errstate(invalid="ignore"):
             flagged = live & ~lost & ~(
-                (np.cos(X[3]) * np.cos(X[4]) > cos_tilt_limit + 1e-9)
+                (sincos(X[3])[1] * sincos(X[4])[1] > cos_tilt_limit + 1e-9)
                 & (np.abs(X[2] - ref.z) < limits.lost_altitude_error_m - 1e-9))
         for j in np.nonzero(flagged)[0]:
             loss = loss_of_vehicle(t, tuple(X[:, j].tolist()), ref.z, limits)
