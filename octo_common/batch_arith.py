@@ -32,9 +32,34 @@ def sum_rows(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def columnwise_product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` (``A`` ``(m, k)``, ``B`` ``(k, N)``) summed term by term in order."""
-    out = A[:, 0:1] * B[0]
-    for k in range(1, A.shape[1]):
-        out += A[:, k:k + 1] * B[k]
-    return out
+class ConstantProduct:
+    """``A @ B`` for a constant matrix ``A`` ``(m, k)`` and any ``B`` ``(k, N)``, each entry
+    summed term by term in the order of ``k``, the terms of the zeros of ``A`` left out.
+
+    A term left out adds ``0 * B[k]``, which leaves a finite sum as it was (only the sign
+    of a zero sum can differ), so the result is the ordered sum over every ``k`` for a
+    finite ``B``.  The sliding-mode gain matrix of the paper's decoupled design has 28
+    non-zeros in 128: a row of the result is a few products on ``(N,)`` rows instead of
+    ``k`` products on ``(m, N)`` blocks."""
+
+    def __init__(self, A: np.ndarray):
+        A = np.array(A, dtype=float)
+        if A.ndim != 2:
+            raise ValueError(f"expected a matrix, got shape {A.shape}")
+        self.shape = A.shape
+        self._rows = [[(k, float(A[i, k])) for k in range(A.shape[1]) if A[i, k] != 0.0]
+                      for i in range(A.shape[0])]
+
+    def __call__(self, B: np.ndarray) -> np.ndarray:
+        if B.shape[0] != self.shape[1]:
+            raise ValueError(f"cannot multiply {self.shape} by {B.shape}")
+        out = np.zeros((self.shape[0],) + B.shape[1:])
+        for i, terms in enumerate(self._rows):
+            if not terms:
+                continue
+            (k0, a0), *rest = terms
+            acc = out[i]
+            np.multiply(a0, B[k0], out=acc)
+            for k, a in rest:
+                acc += a * B[k]
+        return out

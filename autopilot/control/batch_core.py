@@ -37,7 +37,7 @@ from autopilot.control.core import FlightCore, fdi_period
 from autopilot.control.effectiveness import trim_virtual_control
 from autopilot.control.sliding_surface import N_OUTPUTS, ControllerDesign, design_controller
 from autopilot.control.yaw_authority import YAW_FREE
-from octo_common.batch_arith import columnwise_product, sum_rows
+from octo_common.batch_arith import ConstantProduct, sum_rows
 from octo_common.batch_trig import sincos
 from octo_common.flight_log import AUTHORITY_CODES
 from octo_common.params import ControllerParams
@@ -78,7 +78,7 @@ class BatchedFlightCore:
         self._plans: dict = {}
         loop = self._template.smc.loop()
         self._switching = loop.switching
-        self._K = loop.K
+        self._K_times = ConstantProduct(loop.K)       # K @ buf, in order
         self._M_c, self._M_y = loop.M_c, loop.M_y
         self._phi_diag = loop.phi_diag[:, None]
         self._gamma = loop.gamma[:, None]
@@ -227,7 +227,7 @@ class BatchedFlightCore:
         m, n_a = N_OUTPUTS, self._n_a
         buf = self._buf
         buf[m:n_a] = x
-        both = columnwise_product(self._K, buf)
+        both = self._K_times(buf)
         s_a = both[m:]
         if self._switching == "implicit":
             c = s_a + dt * (self._phi_diag * s_a)

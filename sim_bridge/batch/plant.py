@@ -86,6 +86,7 @@ class BatchedPlant:
                         per_flight("_k_r"))
         self._omega_min, self._omega_max = per_flight("_omega_min"), per_flight("_omega_max")
         self._tau_m = per_flight("_tau_m")
+        self._any_lag = bool(np.any(self._tau_m > 0.0))
         self._noise_std = per_flight("_noise_std")
         self._noisy = bool(np.any(self._noise_std > 0.0))
         self._noise: np.ndarray | None = None          # (NOISE_BLOCK, 8, N)
@@ -192,24 +193,33 @@ class BatchedPlant:
         target = self._sqrt_w * np.where(cmd > hi, hi, np.where(cmd < lo, lo, cmd))
         omega = self.omega
         target = np.where(self.stuck, omega, target)
-        diff = omega - target
         uu = target * target
-        ud = 2.0 * target * diff
-        dd = diff * diff
         kt = self._k_t
         rp, rq, rr, rs = self._row_p, self._row_q, self._row_r, self._row_s
-        at, bt, ct_ = kt * sum_rows(uu), kt * sum_rows(ud), kt * sum_rows(dd)
-        ap, bp, cp = sum_rows(rp * uu), sum_rows(rp * ud), sum_rows(rp * dd)
-        aq, bq, cq = sum_rows(rq * uu), sum_rows(rq * ud), sum_rows(rq * dd)
-        ar, br, cr = sum_rows(rr * uu), sum_rows(rr * ud), sum_rows(rr * dd)
-        as_, bs = sum_rows(rs * target), sum_rows(rs * diff)
-        stage = []
-        for e in lag:
-            om_r = as_ + bs * e
-            stage.append((at + e * (bt + e * ct_), ap + e * (bp + e * cp),
-                          aq + e * (bq + e * cq), ar + e * (br + e * cr),
-                          self._j_p * om_r, self._j_q * om_r))
-        omega_after = target + diff * lag[-1]
+        at, ap, aq, ar = kt * sum_rows(uu), sum_rows(rp * uu), sum_rows(rq * uu), \
+            sum_rows(rr * uu)
+        as_ = sum_rows(rs * target)
+        if self._any_lag:
+            diff = omega - target
+            ud = 2.0 * target * diff
+            dd = diff * diff
+            bt, ct_ = kt * sum_rows(ud), kt * sum_rows(dd)
+            bp, cp = sum_rows(rp * ud), sum_rows(rp * dd)
+            bq, cq = sum_rows(rq * ud), sum_rows(rq * dd)
+            br, cr = sum_rows(rr * ud), sum_rows(rr * dd)
+            bs = sum_rows(rs * diff)
+            stage = []
+            for e in lag:
+                om_r = as_ + bs * e
+                stage.append((at + e * (bt + e * ct_), ap + e * (bp + e * cp),
+                              aq + e * (bq + e * cq), ar + e * (br + e * cr),
+                              self._j_p * om_r, self._j_q * om_r))
+            omega_after = target + diff * lag[-1]
+        else:
+            # no motor lag in any flight: every stage's factor is 0, and the terms it
+            # multiplies (finite) add nothing, so each stage is the commanded forces
+            stage = [(at, ap, aq, ar, self._j_p * as_, self._j_q * as_)] * len(lag)
+            omega_after = target
 
         # ---- body: the scalar plant's RK4 substep on arrays
         t0 = self.t
@@ -257,9 +267,8 @@ class BatchedPlant:
             new_X[:, i] = state
             on_ground[i] = og
             impact_speed[i], impact_t[i] = impact if impact is not None else (np.nan, np.nan)
-        finite = np.all(np.isfinite(new_X), axis=0)
-        if not finite.all():
-            i = int(np.nonzero(~finite)[0][0])
+        if not math.isfinite(float(new_X.sum())):      # rare: find the flight
+            i = int(np.nonzero(~np.all(np.isfinite(new_X), axis=0))[0][0])
             raise FloatingPointError(f"flight {i}: plant state stopped being finite at "
                                      f"t={t0 + dt:.4f} s: {new_X[:, i]} (a plant bug)")
         self.X = new_X
