@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from autopilot.control.batch_fdi import BatchedRotorSpeedFdi
-from autopilot.control.fdi import RotorSpeedFdi
+from autopilot.control.fdi import MAX_RUN, RotorSpeedFdi
 from octo_common.params import load_params
 
 PERIOD = 0.0025
@@ -73,3 +73,26 @@ def test_reset_forgets_everything():
     assert np.min(batch.w) < 0.9
     batch.reset()
     assert np.all(batch.w == 1.0) and np.all(batch.changes == 0)
+
+
+def test_a_run_longer_than_max_run_drops_its_oldest_samples_as_the_scalar_list():
+    """A slow decline of one rotor keeps its CUSUM growing past MAX_RUN samples before the
+    alarm: the batch keeps the last MAX_RUN, as the scalar estimator's list, so the
+    post-change means and the estimates agree; flights 1 and 2 decline at other rates."""
+    params = load_params(profile="paper")
+    fdi_params, tau = params.controller.fdi, params.vehicle.motor_time_constant_s
+    slopes = (5e-5, 1e-4, 0.0)
+    scalar = [RotorSpeedFdi(fdi_params, tau, command_period_s=PERIOD) for _ in slopes]
+    batch = BatchedRotorSpeedFdi(fdi_params, tau, len(slopes), PERIOD)
+    cmd = np.full((8, len(slopes)), 300.0)
+    longest = 0
+    for s in range(1500):
+        meas = cmd.copy()
+        meas[3] = 300.0 * (1.0 - np.array(slopes) * s)
+        w = batch.update(meas, cmd, PERIOD)
+        longest = max(longest, int(batch._run_len.max()))
+        for j, f in enumerate(scalar):
+            assert_allclose(w[:, j], f.update(tuple(meas[:, j]), tuple(cmd[:, j]), PERIOD),
+                            rtol=0, atol=1e-12, err_msg=f"{s} {j}")
+    assert longest == MAX_RUN
+    assert list(batch.changes) == [f.changes for f in scalar] and batch.changes[0] > 0

@@ -56,7 +56,6 @@ class BatchedRotorSpeedFdi:
         self._commands: list = []                     # oldest first, at most the window
         self._g = np.zeros((2,) + shape)
         self._run = np.zeros((2,) + shape + (MAX_RUN,))
-        self._run_head = np.zeros((2,) + shape, dtype=np.intp)
         self._run_len = np.zeros((2,) + shape, dtype=np.intp)
         self._since_change = np.full(shape, math.inf)
         self.changes = np.zeros(self.n_flights, dtype=np.int64)
@@ -77,9 +76,7 @@ class BatchedRotorSpeedFdi:
 
     def _run_samples(self, d: int, i: int, j: int) -> list:
         """The raw samples of a CUSUM run, oldest first (as the scalar estimator's list)."""
-        head, length = int(self._run_head[d, i, j]), int(self._run_len[d, i, j])
-        ring = self._run[d, i, j]
-        return [float(ring[(head + m) % MAX_RUN]) for m in range(length)]
+        return self._run[d, i, j, :int(self._run_len[d, i, j])].tolist()
 
     def state_of(self, j: int) -> FdiState:
         """Flight ``j``'s estimator state, for its scalar estimator
@@ -136,9 +133,7 @@ class BatchedRotorSpeedFdi:
             g[d] = np.where(grow, gd, np.where(reset, 0.0, g[d]))
             self._append(d, grow, raw)
             if reset.any():
-                keep = ~reset
-                self._run_len[d] *= keep
-                self._run_head[d] *= keep
+                self._run_len[d] *= ~reset
             alarm |= grow & (gd > h)
         n_since = self._since_change + 1.0
         with np.errstate(invalid="ignore"):
@@ -153,7 +148,6 @@ class BatchedRotorSpeedFdi:
             self._since_change[i, j] = count
             g[:, i, j] = 0.0
             self._run_len[:, i, j] = 0
-            self._run_head[:, i, j] = 0
             self.changes[j] += 1
         changed = np.any(new != eta, axis=0)
         self.eta = new
@@ -164,13 +158,17 @@ class BatchedRotorSpeedFdi:
 
     def _append(self, d: int, mask: np.ndarray, raw: np.ndarray) -> None:
         """Append ``raw`` to the runs of direction ``d`` where ``mask`` (dropping a full
-        run's oldest sample, as the scalar estimator's list)."""
+        run's oldest sample, as the scalar estimator's list).  A run is kept oldest first
+        from its slot 0; a full one (rare: runs are short) is shifted by one."""
         if not mask.any():
             return
-        head, length = self._run_head[d], self._run_len[d]
-        full = length == MAX_RUN
-        pos = np.where(full, head, (head + length) % MAX_RUN)
         ii, jj = np.nonzero(mask)
-        self._run[d, ii, jj, pos[ii, jj]] = raw[ii, jj]
-        self._run_head[d] = np.where(mask & full, (head + 1) % MAX_RUN, head)
-        self._run_len[d] = np.where(mask & ~full, length + 1, length)
+        length = self._run_len[d]
+        at = length[ii, jj]
+        full = at == MAX_RUN
+        if full.any():
+            fi, fj = ii[full], jj[full]
+            self._run[d, fi, fj, :-1] = self._run[d, fi, fj, 1:]
+            at = np.where(full, MAX_RUN - 1, at)
+        self._run[d, ii, jj, at] = raw[ii, jj]
+        length[ii, jj] = at + 1
