@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import operator
+from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
@@ -197,6 +198,42 @@ def rk4_substep(x, y, z, phi, th, psi, vx, vy, vz, p, q, r, s1, s2, s4, wp, wq, 
     return (x, y, z, phi, th, psi, vx, vy, vz, p, q, r)
 
 
+def rotor_index(rotor) -> int:
+    """The 0-based index of rotor ``rotor`` (an integer 1..8), or a ValueError."""
+    try:
+        n = 0 if isinstance(rotor, bool) else operator.index(rotor)
+    except TypeError:
+        n = 0
+    if not 1 <= n <= N_ROTORS:
+        raise ValueError(f"rotor must be an integer 1..{N_ROTORS}, got {rotor!r}")
+    return n - 1
+
+
+@dataclass(frozen=True)
+class PlantConstants:
+    """The numbers a plant integrates with, derived once from its vehicle and options:
+    what :mod:`sim_bridge.batch.plant` reads of each flight's plant."""
+    rate_hz: float
+    ground: bool
+    g: float
+    k_t: float                 # b / m: thrust acceleration per sum of Omega^2
+    row_p: tuple               # B_Om's roll row / Ixx
+    row_q: tuple               # pitch row / Iyy
+    row_r: tuple               # yaw row / Izz
+    row_s: tuple               # Omega_r's signs (eq. 4)
+    j_p: float                 # Jr / Ixx
+    j_q: float                 # Jr / Iyy
+    c_p: float                 # (Iyy - Izz) / Ixx
+    c_q: float                 # (Izz - Ixx) / Iyy
+    c_r: float                 # (Ixx - Iyy) / Izz
+    k_r: float                 # yaw damping / Izz
+    omega_min: float
+    omega_max: float
+    tau_m: float               # motor time constant (0: none)
+    noise_std: float           # rotor-speed measurement noise (rad/s)
+    gust_on: bool
+
+
 class OctorotorPlant:
     """The octorotor of SPEC §4 with rotor faults (eq. 13), motor lag and gusts.
 
@@ -277,6 +314,10 @@ class OctorotorPlant:
         self._noise_std = noise
         self._noise_rng = np.random.default_rng([seed, NOISE_STREAM])
         self._ground = bool(plant.ground)
+        self.constants = PlantConstants(
+            rate, self._ground, self._g, self._k_t, self._row_p, self._row_q, self._row_r,
+            self._row_s, self._j_p, self._j_q, self._c_p, self._c_q, self._c_r, self._k_r,
+            self._omega_min, self._omega_max, self._tau_m, noise, self._gust_on)
 
         # ---- initial condition
         pos = tuple(float(v) for v in initial_position)
@@ -349,22 +390,12 @@ class OctorotorPlant:
 
     # ----------------------------------------------------------------- faults
 
-    @staticmethod
-    def _rotor_index(rotor) -> int:
-        try:
-            n = 0 if isinstance(rotor, bool) else operator.index(rotor)
-        except TypeError:
-            n = 0
-        if not 1 <= n <= N_ROTORS:
-            raise ValueError(f"rotor must be an integer 1..{N_ROTORS}, got {rotor!r}")
-        return n - 1
-
     def set_effectiveness(self, rotor: int, w: float) -> None:
         """Set rotor ``rotor``'s (1-based) effectiveness ``w`` in [0, 1] (eq. 13).
 
         The rotor then heads for ``sqrt(w) * Omega_cmd``: ``Omega^2 = w Omega_cmd^2``.
         """
-        i = self._rotor_index(rotor)
+        i = rotor_index(rotor)
         try:
             w = float(w)
         except (TypeError, ValueError):
@@ -376,13 +407,13 @@ class OctorotorPlant:
 
     def set_stuck(self, rotor: int, stuck: bool = True) -> None:
         """Freeze rotor ``rotor`` (1-based) at its current actual speed, or release it."""
-        i = self._rotor_index(rotor)
+        i = rotor_index(rotor)
         self._stuck[i] = bool(stuck)
         self._any_stuck = any(self._stuck)
 
     def restore(self, rotor: int) -> None:
         """Clear any fault on rotor ``rotor`` (1-based): not stuck, effectiveness 1."""
-        i = self._rotor_index(rotor)
+        i = rotor_index(rotor)
         self._stuck[i] = False
         self._any_stuck = any(self._stuck)
         self._w[i] = 1.0
@@ -421,6 +452,12 @@ class OctorotorPlant:
             return list(self._omega)
         noise = self._noise_rng.normal(0.0, self._noise_std, N_ROTORS).tolist()
         return [max(0.0, o + n) for o, n in zip(self._omega, noise)]
+
+    def draw_speed_noise(self, count: int) -> np.ndarray:
+        """The noise of the next ``count`` calls of :meth:`measured_rotor_speeds`, drawn
+        now, ``(count, 8)`` (the same numbers those calls would draw one by one; the
+        batched plant draws ahead with it, and then must not call them)."""
+        return self._noise_rng.normal(0.0, self._noise_std, (count, N_ROTORS))
 
     def acceleration_ned(self) -> tuple:
         """``d/dt [vx vy vz]`` (m/s^2, NED, gravity included) at the current state.
@@ -515,8 +552,9 @@ class OctorotorPlant:
                 sum(map(mul, self._row_q, u)), sum(map(mul, self._row_r, u)),
                 self._j_p * om_r, self._j_q * om_r)
 
-    def _make_plan(self, dt: float) -> tuple:
-        """Substep count, step-size constants and motor-lag factors for step ``dt``."""
+    def step_plan(self, dt: float) -> tuple:
+        """Substep count, step-size constants and motor-lag factors for step ``dt``:
+        ``(n, h, h/2, h/6, h^2/6, substep offsets, lag factors or None)``."""
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"step must be finite and > 0, got {dt}")
         n = max(1, math.ceil(dt * self._rate_hz - 1e-9))
@@ -557,7 +595,7 @@ class OctorotorPlant:
             for i, c in enumerate(cmd):
                 if not math.isfinite(c):
                     raise ValueError(f"rotor {i + 1} command is not finite: {c}")
-        plan = self._plan if dt == self._plan_dt else self._make_plan(dt)
+        plan = self._plan if dt == self._plan_dt else self.step_plan(dt)
         n, h, hh, h6, h2_6, offsets, lag = plan
 
         # ---- motor model: targets sqrt(w_i) * clip(cmd_i); stuck rotors hold

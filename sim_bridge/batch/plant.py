@@ -9,8 +9,10 @@ array over the flights here: the state is ``(12, N)``, the rotor speeds ``(8, N)
 One source for the physics: the body is integrated by
 :func:`sim_bridge.plant.rk4_substep`, the very expressions the scalar plant runs, here
 on numpy arrays; the motor model and the ground contact repeat the scalar plant's
-arithmetic in the same order on arrays.  The random inputs come from each flight's own
-streams, drawn as the scalar plant draws them (each flight's
+arithmetic in the same order on arrays, and the sine and cosine are
+:mod:`octo_common.batch_trig`'s (numpy's SIMD tangent; an ulp or two from the C library's
+that the scalar plant calls, the same bits near zero).  The random inputs come from each
+flight's own streams, drawn as the scalar plant draws them (each flight's
 :class:`~sim_bridge.gusts.GustGenerator` chunks; its rotor-speed noise generator, drawn
 ahead in blocks, which gives the same numbers as one draw per measurement).  So a
 flight of a batch is the flight the scalar plant flies (``tests/test_batch_plant.py``
@@ -34,7 +36,7 @@ from octo_common.params import PlantParams
 from octo_common.scenario import FaultEvent
 from octo_common.vehicle import VehicleParams
 from sim_bridge.gusts import CHUNK_SIZE
-from sim_bridge.plant import N_ROTORS, OctorotorPlant, rk4_substep
+from sim_bridge.plant import N_ROTORS, OctorotorPlant, rk4_substep, rotor_index
 from sim_bridge.tumbling import TUMBLING_COS_THETA, advance_tumbling
 
 #: Rotor-speed measurements drawn ahead per flight (one block of noise per flight).
@@ -47,8 +49,10 @@ class BatchedPlant:
     ``vehicles`` and ``plants`` give each flight's vehicle and plant options (or one for
     all), ``seeds`` each flight's seed, ``initial_positions`` each flight's start.  The
     plant options must agree on the rate and the ground; gusts, noise and the vehicle
-    may differ.  A scalar plant per flight is built once (for its constants, its random
-    streams and the tumbling path): the batch reads them, it does not step them."""
+    may differ.  A scalar plant per flight is built once, for its public faces: its
+    :class:`~sim_bridge.plant.PlantConstants`, its step plan, its gust chunks and noise
+    draws (:meth:`~sim_bridge.plant.OctorotorPlant.draw_speed_noise`), and the tumbling
+    path; the batch does not step it."""
 
     def __init__(self, vehicles: Sequence[VehicleParams] | VehicleParams,
                  plants: Sequence[PlantParams] | PlantParams, seeds: Sequence[int],
@@ -68,30 +72,31 @@ class BatchedPlant:
         self.flights = [OctorotorPlant(v, p, seed=s, initial_position=pos)
                         for v, p, s, pos in zip(vehicles, plants, seeds, positions)]
         f = self.flights
+        c = [pl.constants for pl in f]
 
         def per_flight(name):
-            return np.array([getattr(pl, name) for pl in f], dtype=float)
+            return np.array([getattr(k, name) for k in c], dtype=float)
 
         def rows(name):                       # (8, N)
-            return np.array([getattr(pl, name) for pl in f], dtype=float).T.copy()
+            return np.array([getattr(k, name) for k in c], dtype=float).T.copy()
 
-        self._rate_hz = f[0]._rate_hz
-        self._ground = f[0]._ground
-        self._g = per_flight("_g")
-        self._k_t = per_flight("_k_t")
-        self._row_p, self._row_q, self._row_r = rows("_row_p"), rows("_row_q"), rows("_row_r")
-        self._row_s = rows("_row_s")
-        self._j_p, self._j_q = per_flight("_j_p"), per_flight("_j_q")
-        self._consts = (self._g, per_flight("_c_p"), per_flight("_c_q"), per_flight("_c_r"),
-                        per_flight("_k_r"))
-        self._omega_min, self._omega_max = per_flight("_omega_min"), per_flight("_omega_max")
-        self._tau_m = per_flight("_tau_m")
+        self._rate_hz = c[0].rate_hz
+        self._ground = c[0].ground
+        self._g = per_flight("g")
+        self._k_t = per_flight("k_t")
+        self._row_p, self._row_q, self._row_r = rows("row_p"), rows("row_q"), rows("row_r")
+        self._row_s = rows("row_s")
+        self._j_p, self._j_q = per_flight("j_p"), per_flight("j_q")
+        self._consts = (self._g, per_flight("c_p"), per_flight("c_q"), per_flight("c_r"),
+                        per_flight("k_r"))
+        self._omega_min, self._omega_max = per_flight("omega_min"), per_flight("omega_max")
+        self._tau_m = per_flight("tau_m")
         self._any_lag = bool(np.any(self._tau_m > 0.0))
-        self._noise_std = per_flight("_noise_std")
+        self._noise_std = per_flight("noise_std")
         self._noisy = bool(np.any(self._noise_std > 0.0))
         self._noise: np.ndarray | None = None          # (NOISE_BLOCK, 8, N)
         self._noise_next = NOISE_BLOCK
-        self._gust_on = np.array([pl._gust_on for pl in f])
+        self._gust_on = np.array([k.gust_on for k in c])
         self._any_gust = bool(self._gust_on.any())
         self._gust_chunk_index = -1
         self._gust_chunk: np.ndarray | None = None     # (CHUNK_SIZE, 3, N)
@@ -114,7 +119,7 @@ class BatchedPlant:
 
     def apply_fault(self, flight: int, fault: FaultEvent) -> None:
         """Apply a scenario's fault to flight ``flight``'s rotor (as the scalar plant)."""
-        i = OctorotorPlant._rotor_index(fault.rotor)
+        i = rotor_index(fault.rotor)
         if fault.kind == "effectiveness":
             w = float(fault.effectiveness)
             if not (math.isfinite(w) and 0.0 <= w <= 1.0):
@@ -141,9 +146,8 @@ class BatchedPlant:
         if self._noise_next == NOISE_BLOCK:
             block = np.zeros((NOISE_BLOCK, N_ROTORS, self.n))
             for j, pl in enumerate(self.flights):
-                if pl._noise_std > 0.0:
-                    block[:, :, j] = pl._noise_rng.normal(0.0, pl._noise_std,
-                                                          (NOISE_BLOCK, N_ROTORS))
+                if pl.constants.noise_std > 0.0:
+                    block[:, :, j] = pl.draw_speed_noise(NOISE_BLOCK)
             self._noise = block
             self._noise_next = 0
         noise = self._noise[self._noise_next]
@@ -155,7 +159,7 @@ class BatchedPlant:
     def _make_plan(self, dt: float) -> tuple:
         """The scalar plant's plan (substeps, step sizes) and the motor-lag factors of
         every flight at the RK4 stage times, ``(2 n + 1, N)`` (0 without a lag)."""
-        plan = self.flights[0]._make_plan(dt)
+        plan = self.flights[0].step_plan(dt)
         n, h = plan[0], plan[1]
         s = np.array([0.5 * h * k for k in range(2 * n)] + [dt])[:, None]
         tau = self._tau_m[None, :]
@@ -259,7 +263,7 @@ class BatchedPlant:
         for i in tumbling:                 # rare: a lost vehicle tumbling
             pl = self.flights[i]
             flight_stage = [tuple(float(v[i]) for v in s) for s in stage]
-            gust = pl.gusts.sample if pl._gust_on else None
+            gust = pl.gusts.sample if pl.constants.gust_on else None
             consts = tuple(float(c[i]) for c in self._consts)
             state, og, impact = advance_tumbling(tuple(X[:, i].tolist()), flight_stage, plan,
                                                  t0, consts, gust, self._ground,
