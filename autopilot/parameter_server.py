@@ -137,15 +137,14 @@ class ParameterServer:
             self._refused(f"{name}: {reason}")
         else:
             self.sets["accepted"] += 1
+        if ok and table.get(name) != before:
+            self.on_change(name, defn.apply)
+            if defn.apply == "on_arm" and self.is_armed():
+                self.notices.say(f"{name} will apply at the next arming",
+                                 mavlink.MAV_SEVERITY_NOTICE)
+            if self.param_file is not None:
+                self.save_file()        # before the echo: a GCS that has it finds the file
         self.publish(name)
-        if not ok or table.get(name) == before:
-            return
-        self.on_change(name, defn.apply)
-        if defn.apply == "on_arm" and self.is_armed():
-            self.notices.say(f"{name} will apply at the next arming",
-                             mavlink.MAV_SEVERITY_NOTICE)
-        if self.param_file is not None:
-            self.save_file()
 
     # ---------------------------------------------------------------- storage
     def storage_command(self, param1: float) -> int:

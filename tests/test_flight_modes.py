@@ -256,8 +256,11 @@ def test_modes_and_their_refusals(grounded_vehicle):
     assert g.link.autopilot.p.poll() is None
 
 
-@pytest.mark.lockstep(speedup=2)       # setpoints every 50 ms of wall time: within
-def test_offboard_velocity_then_the_stream_stops_and_it_holds(grounded_vehicle):  # 1 s
+# flight time at the wall's pace: the setpoints (every pump, 20 ms of wall time) must
+# arrive within 1 s of flight time, so a test process starved for 0.5 s of wall time on
+# a loaded host lost the stream at speedup 2
+@pytest.mark.lockstep(speedup=1)
+def test_offboard_velocity_then_the_stream_stops_and_it_holds(grounded_vehicle):
     g = Ground(grounded_vehicle)
     g.wait(lambda g: "HEARTBEAT" in g.latest, 5.0, "a heartbeat")
     g.fast_telemetry()
