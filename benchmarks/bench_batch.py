@@ -100,9 +100,9 @@ def campaign_group(seeds: int) -> None:
         fly_group(shortened(duration))
         cpu[duration] = time.process_time() - c0
     flown = len(jobs) + seeds                          # one twin per seed
-    periods = 4.0 * 400.0
-    per = (cpu[6.0] - cpu[2.0]) / (flown * periods)
-    setup = cpu[2.0] - per * flown * 2.0 * 400.0
+    rate = load_params(profile="paper").controller.rate_hz
+    per = (cpu[6.0] - cpu[2.0]) / (flown * 4.0 * rate)
+    setup = cpu[2.0] - per * flown * 2.0 * rate
     print(f"a group of {flown} flights ({len(jobs)} rows and their twins): "
           f"{per * 1e6:.2f} us of CPU per flight-period, set-up {setup:.1f} s of CPU")
 

@@ -3,9 +3,10 @@ fdi.RotorSpeedFdi` vectorised over a flight axis (paper §4.1, SPEC §9).
 
 Every per-rotor quantity of the scalar estimator is an ``(8, N)`` array here: the
 estimates ``eta``, the last measurement, the CUSUM statistics of both directions and
-the samples since the last change; the commands of the late-command window are a ring
-of ``(8, N)`` arrays; each CUSUM run's raw samples are a ring of ``MAX_RUN`` per rotor,
-direction and flight.  The common path of a period (the motor-model inversion, the
+the samples since the last change; the commands of the late-command window are a list
+of ``(8, N)`` arrays; each CUSUM run's raw samples are kept oldest first in ``MAX_RUN``
+slots per rotor, direction and flight (a full run shifted by one, as the scalar list drops
+its oldest).  The common path of a period (the motor-model inversion, the
 window's best command, the CUSUM steps, the smoothing) is the scalar estimator's
 arithmetic on arrays, rotor by rotor and flight by flight in the same order of
 operations; an alarm (rare: a detected change) takes the estimate to the post-change
