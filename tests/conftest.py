@@ -50,14 +50,17 @@ class Proc:
         for line in self.p.stdout:
             self.lines.append(line.rstrip("\n"))
 
-    def wait_for(self, text: str, timeout: float) -> bool:
+    def wait_for(self, text: str, timeout: float, count: int = 1) -> bool:
+        """True once `count` lines of the output hold `text` (False at the timeout)."""
+        def seen() -> bool:
+            return sum(text in line for line in self.lines) >= count
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if any(text in line for line in self.lines):
+            if seen():
                 return True
             if self.p.poll() is not None:
                 time.sleep(0.1)
-                return any(text in line for line in self.lines)
+                return seen()
             time.sleep(0.02)
         return False
 

@@ -40,6 +40,9 @@ def test_the_controller_recovers_when_the_simulator_comes_back(procs):
     assert "disarmed" in fc.output()
     start_sim(procs, sim_port)
     assert fc.wait_for("simulator restarted", 5.0), fc.output()
+    # the link-up notice follows the restart's in the same period; the output is read
+    # line by line, so it is waited for rather than looked up at once
+    assert fc.wait_for("simulator link up", 2.0, count=2), fc.output()
     ups = [line for line in fc.lines if "simulator link up" in line]
     assert len(ups) == 2, fc.output()
     assert command(gcs, ARM, 1.0)[0] == M.MAV_RESULT_ACCEPTED, fc.output()
@@ -66,6 +69,7 @@ def test_a_killed_controller_stops_the_motors_and_a_new_one_is_taken(procs):
     assert time.monotonic() - killed < 0.1 + 0.5
     fc2 = start_autopilot(procs, sim_port, gcs_local, gcs_remote)
     assert fc2.wait_for("simulator link up", 5.0), fc2.output() + "\n" + sim.output()
+    assert sim.wait_for("controller connected from", 2.0, count=2), sim.output()
     connects = [line for line in sim.lines if "controller connected from" in line]
     assert len(connects) == 2, sim.output()
     assert sim.p.poll() is None
