@@ -191,7 +191,7 @@ def test_rejects_a_100_m_gps_jump_and_counts_it(converged):
     assert abs(ekf.output()[0]) < 0.1
     # the test ratio the jump scored (a 100 m innovation against a metre of uncertainty),
     # once the fusions waiting for a free control period have run
-    again = shifted_north(jumped[0]._replace(time_usec=ekf._guards["gps"].last + 1000), 100.0)
+    again = shifted_north(jumped[0]._replace(time_usec=ekf.last_sample_time("gps") + 1000), 100.0)
     assert ekf.handle(again)
     for _ in range(3):
         resting_imu(ekf, suite, t)
@@ -245,7 +245,7 @@ def test_time_going_backwards_is_refused_and_counted(converged):
     last = ekf.time_usec
     assert not ekf.handle(ImuSample(last - 10_000, 0.0, 0.0, -G, 0.0, 0.0, 0.0))
     assert not ekf.handle(ImuSample(last, 0.0, 0.0, -G, 0.0, 0.0, 0.0))
-    gps_last = ekf._guards["gps"].last
+    gps_last = ekf.last_sample_time("gps")
     old = GpsSample(gps_last - 100_000, 3, 473977420, 85455940, 488000, 90, 178, 0, 0, 0, 0, 0,
                     10)
     assert not ekf.handle(old)
