@@ -13,11 +13,23 @@ iteration count.  A 400 Hz control period is 2500 us.  One process, one thread; 
 figure from one machine, compare medians and ratios; both the wall time and the
 thread's CPU time are printed (on a shared machine the wall time's tail is the
 scheduler's).
+
+The worst case.  A single slow call can be the allocator's own work or something that
+happened during it: a garbage collection (timed here as the flight controller runs:
+the objects of the start-up frozen, ``gc.freeze``), or the host stopping the process.
+So the calls a collection ran during are counted apart, and the ``--replay`` slowest
+calls are flown again, each ``--repeats`` times from a copy of the allocator as it was
+before the call: the median of a call's replays is its own cost, and the largest of
+those medians is the worst case of the allocator's work (``replayed_worst``), with the
+iteration count of that call.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import gc
+import heapq
 import json
 import platform
 import statistics
@@ -50,6 +62,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=200, help="demands per failure set")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--replay", type=int, default=64, help="slowest calls replayed")
+    ap.add_argument("--repeats", type=int, default=25, help="replays of each")
     args = ap.parse_args()
     params = load_params()
     v, al = params.vehicle, params.controller.allocation
@@ -60,6 +74,19 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     scale = np.array([4.0, 120.0, 120.0, 60.0])       # up to well beyond the limits
     every, solved, hover, iterations = [], [], [], []
+    slowest: list = []             # heap of (cpu s, call number, allocator before, nu, w)
+    collections = [0]
+
+    def on_collection(phase, info):
+        if phase == "start":
+            collections[0] += 1
+
+    gc.callbacks.append(on_collection)
+    many_iterations = []           # (call number, allocator before, nu, w) of >= 5 iterations
+    gc_calls = []                  # (wall, cpu) of the calls a collection ran during
+    gc.collect()
+    gc.freeze()                    # as the flight controller starts its loop
+    n_call = 0
     for failed in failure_sets(8, 0):
         w = failure_set_effectiveness(failed)
         alloc = ConstrainedAllocator(B2, v.omega_min, v.omega_max, al.min_relative_eigenvalue,
@@ -70,11 +97,32 @@ def main() -> None:
         for _ in range(args.calls):
             offset += rng.normal(size=4) * scale * 0.05
             nu = trim + offset
+            before = copy.deepcopy(alloc)
+            seen = collections[0]
             dt = timed(alloc.allocate, nu, w)
+            n_call += 1
+            if collections[0] != seen:
+                gc_calls.append(dt)
+            elif len(slowest) < args.replay:
+                heapq.heappush(slowest, (dt[1], n_call, before, nu.copy(), w))
+            elif dt[1] > slowest[0][0]:
+                heapq.heapreplace(slowest, (dt[1], n_call, before, nu.copy(), w))
             every.append(dt)
+            if alloc.last_iterations >= 5 and len(many_iterations) < 256:
+                many_iterations.append((dt[1], n_call, before, nu.copy(), w))
             if alloc.last_iterations:
                 solved.append(dt)
                 iterations.append(alloc.last_iterations)
+    replayed = []                  # (median cpu s of the replays, iterations, first cpu s)
+    gc.callbacks.remove(on_collection)
+    for first, _, before, nu, w in slowest + many_iterations:
+        runs = []
+        for _ in range(args.repeats):
+            alloc = copy.deepcopy(before)
+            runs.append(timed(alloc.allocate, nu, w)[1])
+        replayed.append((statistics.median(runs), alloc.last_iterations, first))
+    worst = max(replayed)
+
     def both(times):
         return {"calls": len(times), "wall": percentiles([t[0] for t in times]),
                 "cpu": percentiles([t[1] for t in times])}
@@ -84,6 +132,15 @@ def main() -> None:
         "all_calls": both(every),
         "active_set_calls": both(solved),
         "hover_test": both(hover),
+        "calls_with_a_collection": both(gc_calls) if gc_calls else {"calls": 0},
+        "replayed_worst": {"calls_replayed": len(replayed),
+                           "of_them_with_5_or_more_iterations": len(many_iterations),
+                           "repeats": args.repeats,
+                           "cpu_median_of_replays_us": round(worst[0] * 1e6, 1),
+                           "iterations": worst[1],
+                           "cpu_first_time_us": round(worst[2] * 1e6, 1),
+                           "slowest_first_time_us": round(max(r[2] for r in replayed) * 1e6,
+                                                          1)},
         "max_iterations": max(iterations),
         "median_iterations": statistics.median(iterations),
         "period_us": round(1e6 * params.controller.period_s, 1),
