@@ -254,6 +254,33 @@ def test_the_batched_engine_gives_the_rows_of_flights_flown_one_by_one(reference
                 assert row[key] == value, (job.index, key)
 
 
+def test_a_group_is_flown_in_parts_that_count_the_twins_they_share(reference):
+    """A group larger than the flights flown at once is split in order into parts, each
+    at most that many flights with the twins its jobs share; flown in parts, the rows are
+    those of the group flown whole."""
+    from sim_bridge.campaign.engine import group_key, group_parts, run_batch
+    spec, _ = reference
+    jobs = [job for job in plan(load_spec(str(spec))) if group_key(job) is not None
+            and job.variant == "paper"]
+    assert len(jobs) == 4 and len({job.twin_key for job in jobs}) == 2
+    # two seeds, two failure cases each: a part of three flights holds one seed's pair
+    assert [jobs[0].twin_key, jobs[2].twin_key] == [jobs[1].twin_key, jobs[3].twin_key]
+    assert group_parts(jobs, 3) == [[0, 1], [2, 3]]
+    assert group_parts(jobs, 2) == [[0], [1], [2], [3]]
+    for limit in (2, 3, 4, 5, 6):
+        parts = group_parts(jobs, limit)
+        assert [i for part in parts for i in part] == list(range(len(jobs)))
+        for part in parts:
+            twins = {jobs[i].twin_key for i in part if jobs[i].twin and jobs[i].faults}
+            assert len(part) + len(twins) <= limit
+    assert group_parts(jobs, 6) == [[0, 1, 2, 3]]
+    assert group_parts([], 6) == []
+    whole, in_parts = run_batch(jobs), run_batch(jobs, max_flown=2)
+    for a, b in zip(whole, in_parts):
+        assert {k: v for k, v in a.items() if k not in NOT_RESULTS} == \
+            {k: v for k, v in b.items() if k not in NOT_RESULTS}
+
+
 def test_the_report_has_its_figures_and_replay_commands(reference):
     _, out = reference
     page, lines = build_report(out, worst=3)

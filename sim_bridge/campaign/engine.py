@@ -204,7 +204,10 @@ def fly_job(job: Job, twins: OrderedDict | None = None) -> dict:
 
 
 #: The most flights (twins included) flown at once; a larger group is flown in parts.
-MAX_FLOWN_AT_ONCE = 2500
+#: A group's cost per flight falls with its size (the fixed cost of a period's array
+#: operations is shared by more flights) and its memory grows with it: about 1.1 GB of
+#: resident memory for 3,125 flights (`bench_batch.py --campaign-group`).
+MAX_FLOWN_AT_ONCE = 4000
 
 
 def flown_at_once(spec) -> bool:
@@ -270,9 +273,31 @@ def fly_group(jobs: Sequence[Job]) -> list[dict]:
             for job, m in zip(jobs, metrics)]
 
 
-def run_batch(jobs: Sequence[Job]) -> list[dict]:
-    """Fly a batch of jobs: together where they can be (:func:`fly_group`), else one
-    after another (:func:`fly_job`); one row per job, in order."""
+def group_parts(jobs: Sequence[Job], max_flown: int = MAX_FLOWN_AT_ONCE) -> list[list[int]]:
+    """The jobs of one group split, in order, into parts of at most ``max_flown`` flights
+    each, counting the fault-free twins a part flies (one per twin key, shared by the
+    part's jobs that name it, as :func:`fly_group` flies them); indices into ``jobs``."""
+    parts: list[list[int]] = [[]]
+    twin_keys: set = set()
+    flown = 0
+    for i, job in enumerate(jobs):
+        key = job.twin_key if job.twin and job.faults else None
+        cost = 1 + (key is not None and key not in twin_keys)
+        if parts[-1] and flown + cost > max_flown:
+            parts.append([])
+            twin_keys, flown = set(), 0
+            cost = 1 + (key is not None)
+        parts[-1].append(i)
+        flown += cost
+        if key is not None:
+            twin_keys.add(key)
+    return parts if parts[-1] else []
+
+
+def run_batch(jobs: Sequence[Job], max_flown: int = MAX_FLOWN_AT_ONCE) -> list[dict]:
+    """Fly a batch of jobs: together where they can be (:func:`fly_group`, at most
+    ``max_flown`` flights at once), else one after another (:func:`fly_job`); one row per
+    job, in order."""
     rows: list = [None] * len(jobs)
     groups: dict = {}
     twins: OrderedDict = OrderedDict()
@@ -283,8 +308,8 @@ def run_batch(jobs: Sequence[Job]) -> list[dict]:
         else:
             groups.setdefault(key, []).append(pos)
     for positions in groups.values():
-        for i in range(0, len(positions), MAX_FLOWN_AT_ONCE // 2):
-            part = positions[i:i + MAX_FLOWN_AT_ONCE // 2]
+        for indices in group_parts([jobs[p] for p in positions], max_flown):
+            part = [positions[i] for i in indices]
             group = [jobs[p] for p in part]
             try:
                 flown = fly_group(group)

@@ -24,15 +24,20 @@ from .store import CampaignStore
 #: A batch is sized to take about this long on one worker (a killed campaign loses at
 #: most the batches out at the time) ...
 BATCH_TARGET_S = 300.0
-#: ... and there are at least this many batches per worker (for balance).
+#: ... and there are at least this many batches per worker (for balance) ...
 BATCHES_PER_WORKER = 4
 MAX_BATCH = 500
-#: ... or this many where every flight flies in a group (a worker flies them at once).
-MAX_BATCH_GROUPED = 1250
+#: ... or, where every flight flies in a group (a worker flies them at once), this many
+#: batches and flights: a group's cost per flight falls with its size, as the fixed cost
+#: of each period's array operations is shared by more flights (`bench_batch.py
+#: --campaign-group`: 3.1 us of CPU per flight-period for 1,500 flights, 2.1 us for
+#: 3,000, 1.3 us for 6,000, on one machine), so fewer and larger batches fly faster.
+BATCHES_PER_WORKER_GROUPED = 2
+MAX_BATCH_GROUPED = 2500
 #: Rough paces (flight seconds per wall second, one core) of a flight flown alone and of
-#: a flight among hundreds flown at once (engine.run_batch, paper profile).
+#: a flight among thousands flown at once (engine.run_batch, paper profile).
 ASSUMED_RTF = 4.0
-ASSUMED_RTF_BATCHED = 400.0
+ASSUMED_RTF_BATCHED = 1000.0
 
 
 def check_variants(spec: CampaignSpec) -> dict[str, str]:
@@ -58,7 +63,8 @@ def default_batch_size(spec: CampaignSpec, todo: int, workers: int) -> int:
     twin_share = 1.0 / max(spec.n_failure_cases, 1) if spec.twin else 0.0
     per_flight = spec.duration_s * (1.0 + twin_share) / pace + 0.2 / pace
     by_time = max(1, int(BATCH_TARGET_S / per_flight))
-    by_balance = max(1, math.ceil(todo / (max(workers, 1) * BATCHES_PER_WORKER)))
+    per_worker = BATCHES_PER_WORKER_GROUPED if grouped else BATCHES_PER_WORKER
+    by_balance = max(1, math.ceil(todo / (max(workers, 1) * per_worker)))
     return max(1, min(by_time, by_balance, MAX_BATCH_GROUPED if grouped else MAX_BATCH))
 
 
