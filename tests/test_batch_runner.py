@@ -36,14 +36,27 @@ def scenarios(duration: float):
             for j, f in enumerate(FAULTS)]
 
 
+_logged: dict = {}
+
+
+def logged_batch(profile: str) -> list:
+    """The six flights flown as one batch with their logs (flown once per profile: two
+    tests read them)."""
+    if profile not in _logged:
+        flights = scenarios(9.0)
+        _logged[profile] = fly_batch(flights, [load_params(profile=profile)] * len(flights))
+    return _logged[profile]
+
+
+@pytest.mark.xdist_group("batch_runner_logged")
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
 def test_each_flight_of_a_batch_is_the_flight_flown_alone(profile):
     params = load_params(profile=profile)
     flights = scenarios(9.0)
-    batch = fly_batch(flights, [params] * len(flights))
+    batch = logged_batch(profile)
     modes = set()
-    for s, b in zip(flights, batch):
-        alone = fly(s, params)
+    alone_flights = [fly(s, params) for s in flights]
+    for s, b, alone in zip(flights, batch, alone_flights):
         assert b.steps == alone.steps and (b.loss is None) == (alone.loss is None), s.name
         if alone.loss is not None:
             assert b.loss == alone.loss
@@ -56,10 +69,10 @@ def test_each_flight_of_a_batch_is_the_flight_flown_alone(profile):
             assert_allclose(b.log[c], alone.log[c], rtol=0, atol=tol, err_msg=f"{s.name} {c}")
         assert_allclose(b.final_state, alone.final_state, rtol=0, atol=1e-9)
         modes.update(np.unique(b.log["mode"]).tolist())
-    twin_b, twin_alone = batch[-1], fly(flights[-1], params)
-    for s, b in zip(flights[:-1], batch[:-1]):
+    twin_b, twin_alone = batch[-1], alone_flights[-1]
+    for s, b, alone in zip(flights[:-1], batch[:-1], alone_flights[:-1]):
         m_b = flight_metrics(b, params, twin_b)
-        m_alone = flight_metrics(fly(s, params), params, twin_alone)
+        m_alone = flight_metrics(alone, params, twin_alone)
         for key in ("lost", "lost_reason", "fdi_latency_s", "allocation_authority_s",
                     "saturated_s"):
             assert m_b[key] == m_alone[key], (s.name, key)
@@ -72,6 +85,7 @@ def test_each_flight_of_a_batch_is_the_flight_flown_alone(profile):
     assert min(batch[0].log["w_est2"]) < 0.01       # the FDI saw Fig. 4's set fail
 
 
+@pytest.mark.xdist_group("batch_runner_logged")
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
 def test_streamed_metrics_are_the_metrics_of_the_logs(profile):
     """fly_batch_metrics (no logs kept) against flight_metrics on the logs fly_batch
@@ -81,7 +95,7 @@ def test_streamed_metrics_are_the_metrics_of_the_logs(profile):
     twin = len(flights) - 1
     twins = [twin] * twin + [None]
     streamed = fly_batch_metrics(flights, [params] * len(flights), twins)
-    logged = fly_batch(flights, [params] * len(flights))
+    logged = logged_batch(profile)
     for j, (s, m) in enumerate(zip(flights, streamed)):
         expected = flight_metrics(logged[j], params, logged[twin] if twins[j] is not None
                                   else None)

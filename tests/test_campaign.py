@@ -31,6 +31,9 @@ from sim_bridge.campaign.spec import load_spec
 from sim_bridge.campaign.store import RESULT_NAMES, CampaignStore, store_path
 from sim_bridge.offline import fly
 
+#: the tests share the module's reference campaign: one pytest-xdist worker runs them all
+pytestmark = pytest.mark.xdist_group("test_campaign")
+
 ROOT = Path(__file__).resolve().parent.parent
 
 #: 2 seeds x 2 failure cases x 4 variants: 16 flights of 1 s (12 while controller.yaml

@@ -4,7 +4,11 @@ messages requested, stream intervals, and QGroundControl's first connect steps."
 import math
 import time
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
+
+#: the tests share the module's vehicle: one pytest-xdist worker runs them all
+pytestmark = pytest.mark.xdist_group("test_commands")
 
 
 def collect(gcs, seconds):

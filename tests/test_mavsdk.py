@@ -42,10 +42,14 @@ try:
 except Exception as e:  # not installed, the gRPC 3.x package, or its library does not load
     MAVSDK_MISSING = f"{type(e).__name__}: {e}"
 
-pytestmark = pytest.mark.skipif(
-    MAVSDK_MISSING is not None,
-    reason=f"MAVSDK's native binding (mavsdk>=4.1, in the test extra) is not usable here: "
-           f"{MAVSDK_MISSING}")
+pytestmark = [
+    pytest.mark.skipif(
+        MAVSDK_MISSING is not None,
+        reason=f"MAVSDK's native binding (mavsdk>=4.1, in the test extra) is not usable "
+               f"here: {MAVSDK_MISSING}"),
+    # the tests share the module's flight: one pytest-xdist worker runs them all
+    pytest.mark.xdist_group("test_mavsdk"),
+]
 
 # Extra command-line arguments of the two processes: the realistic profile has flat ground
 # at z = 0, where the vehicle starts resting with its rotors stopped and lands again.

@@ -2,7 +2,8 @@
 
 The full 95 s flights are marked ``slow``; they are part of the CI run.  The four fault
 flights of a profile and its fault-free twin are flown once, side by side on the
-machine's CPUs.
+machine's CPUs (the tests that read them share one pytest-xdist worker, so that they are
+not flown again in another).
 """
 
 import json
@@ -118,6 +119,7 @@ def test_losing_a_pair_is_flown_yaw_free_and_lands(paper_params):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("offline_profiles")
 def test_fault_free_paper_flight_lands_near_the_origin(paper_params):
     scenario = load_scenario("paper/fault_free")
     m = flight_metrics(twin_of(scenario, paper_params), paper_params)
@@ -128,6 +130,7 @@ def test_fault_free_paper_flight_lands_near_the_origin(paper_params):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("offline_profiles")
 @pytest.mark.parametrize("name", FAULT_SCENARIOS)
 def test_paper_profile_no_visible_change(name):
     m, _ = fly_with_twin(name, "paper")
@@ -139,6 +142,7 @@ def test_paper_profile_no_visible_change(name):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("offline_profiles")
 @pytest.mark.parametrize("name", FAULT_SCENARIOS)
 def test_realistic_profile_within_bounds(name):
     m, _ = fly_with_twin(name, "realistic")
@@ -150,6 +154,7 @@ def test_realistic_profile_within_bounds(name):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("offline_profiles")
 @pytest.mark.parametrize("name", FAULT_SCENARIOS)
 def test_model_error_mass_and_inertia(name):
     """Plant mass +20 %, inertias +30 %; the controller keeps the nominal values."""

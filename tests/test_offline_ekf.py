@@ -21,6 +21,9 @@ from octo_common.scenario import FaultEvent, load_scenario
 from sim_bridge.cli import _write_log
 from sim_bridge.offline import fly
 
+#: the tests share the module's flights: one pytest-xdist worker runs them all
+pytestmark = pytest.mark.xdist_group("test_offline_ekf")
+
 FAULT_T = 12.0
 DURATION = 15.0
 
