@@ -205,8 +205,9 @@ def fly_job(job: Job, twins: OrderedDict | None = None) -> dict:
 
 #: The most flights (twins included) flown at once; a larger group is flown in parts.
 #: A group's cost per flight falls with its size (the fixed cost of a period's array
-#: operations is shared by more flights) and its memory grows with it: about 1.1 GB of
-#: resident memory for 3,125 flights (`bench_batch.py --campaign-group`).
+#: operations is shared by more flights) and its memory grows with it: a worker flying
+#: batches of 2,500 jobs (3,125 flights with their twins) peaked at 1.1 GB of resident
+#: memory (`bench_campaign.py --seeds 2500`).
 MAX_FLOWN_AT_ONCE = 4000
 
 
