@@ -61,6 +61,14 @@ def fly_both(profile: str, n: int, steps: int, *, ground: bool, commands, faults
         yield k, scalar, batch
 
 
+def hover_speeds(batch) -> np.ndarray:
+    """Each flight's hover speed, sqrt(g / (8 k_t)), from its plant's constants."""
+    constants = [plant.constants for plant in batch.flights]
+    g = np.array([c.g for c in constants])
+    k_t = np.array([c.k_t for c in constants])
+    return np.sqrt(g / (8.0 * k_t))
+
+
 def held_level(noise, vehicle):
     """Hover speeds with noise, and a PD on roll, pitch and yaw rate that keeps each
     flight level (the plant is unstable in open loop: a tumble would make any two
@@ -70,7 +78,7 @@ def held_level(noise, vehicle):
     yaw = np.array(vehicle.yaw_signs, dtype=float)[:, None]
 
     def commands(k, X, batch):
-        hover = np.sqrt(batch._g / (8.0 * batch._k_t))
+        hover = hover_speeds(batch)
         level = (roll * (-0.3 * X[3] - 0.05 * X[9]) + pitch * (-0.3 * X[4] - 0.05 * X[10])
                  + yaw * (-0.05 * X[11]))
         return hover[None, :] * (1.0 + noise[k % len(noise)] + level)
@@ -106,7 +114,7 @@ def test_touchdown_and_tumbling_in_a_batch():
     pitch = np.array(load_params(profile="paper").vehicle.pitch_signs)
 
     def commands(k, X, batch):
-        hover = np.sqrt(batch._g / (8.0 * batch._k_t))
+        hover = hover_speeds(batch)
         cmd = np.tile(hover, (8, 1))
         cmd[:, 0] = 0.0                                   # motors off: falls 5 m
         if k < 200:                                       # a hard roll
