@@ -39,13 +39,11 @@ class BaroFusion:
     def fuse(self, state: ErrorState, height: float) -> None:
         innovation = height - (-state.pos[2] + state.baro_offset)
         h = {POS + 2: -1.0, BB: 1.0}
-        var = self.params.baro_noise_m ** 2
-        ratio = state.test_ratio(h, innovation, var, self.params.baro_gate)
+        ratio = state.fuse_gated(h, innovation, self.params.baro_noise_m ** 2,
+                                 self.params.baro_gate)
         self.innovation = innovation
         self.test_ratio = ratio
         if ratio > 1.0:
             self.rejected += 1
-            return
-        state.fuse(h, innovation, var)
-        state.inject()
-        self.fused += 1
+        else:
+            self.fused += 1

@@ -21,7 +21,8 @@ Left out, and why: the Earth and body magnetic field states of EKF2's 3-axis fus
 field is known (``mag_declination_deg`` etc., what EKF2 looks up in its WMM tables),
 so the field is fused against that known vector instead; wind (no airspeed or drag
 fusion: the plant has no aerodynamic drag); terrain and range finder (no such
-sensor); optical flow and external vision; EKF2's delayed time horizon (below).
+sensor); optical flow and external vision; EKF2's delayed time horizon (:mod:`.gps_fusion`
+says what stands in for it).
 
 The parts, one module each: :mod:`.error_state` (the nominal state, the covariance, the
 IMU prediction and the measurement updates), :mod:`.gps_fusion` (the fix, the origin,

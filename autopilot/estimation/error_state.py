@@ -197,6 +197,15 @@ class ErrorState:
                 s += ci * cj * P.item(i, j)
         return innovation * innovation / (gate * gate * s)
 
+    def fuse_gated(self, h: dict, innovation: float, variance: float, gate: float) -> float:
+        """A scalar measurement behind its gate: its test ratio (:meth:`test_ratio`), and
+        when that is at most 1 the measurement fused and injected."""
+        ratio = self.test_ratio(h, innovation, variance, gate)
+        if ratio <= 1.0:
+            self.fuse(h, innovation, variance)
+            self.inject()
+        return ratio
+
     def inject(self) -> None:
         """Add the accumulated error-state correction to the nominal state."""
         dx = self._dx.tolist()

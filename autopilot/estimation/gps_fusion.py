@@ -81,7 +81,8 @@ class GpsFusion:
         return True
 
     def measurement(self, s: GpsSample) -> GpsMeasurement:
-        """A usable fix (:meth:`usable`) in the local frame, with its variances."""
+        """A usable fix (:meth:`usable`) in the local frame, with its variances; the
+        first of a run of good fixes also starts the good-since timer."""
         p = self.params
         t = s.time_usec
         ned = global_to_ned(self.origin, s.lat * 1e-7, s.lon * 1e-7, s.alt * 1e-3)

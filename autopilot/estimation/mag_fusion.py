@@ -81,15 +81,13 @@ class MagFusion:
         if abs(ct) < 0.1:
             return False                     # heading undefined near vertical
         h = {TH + 1: math.sin(phi) / ct, TH + 2: math.cos(phi) / ct}
-        var = self.params.heading_noise_rad ** 2
-        ratio = state.test_ratio(h, innovation, var, self.params.heading_gate)
+        ratio = state.fuse_gated(h, innovation, self.params.heading_noise_rad ** 2,
+                                 self.params.heading_gate)
         self.innovation = innovation
         self.test_ratio = ratio
         if ratio > 1.0:
             self.rejected += 1
             return False
-        state.fuse(h, innovation, var)
-        state.inject()
         self.fused += 1
         return True
 
