@@ -318,3 +318,38 @@ def test_gps_loss_is_flagged_and_gps_return_is_taken(converged):
     feed(ekf, suite, t, 1.0)
     assert ekf.fused["gps_pos"] > fused and ekf.status().gps_aiding
     assert abs(ekf.output()[0]) < 0.2
+
+
+def spinning_in_place(rate: float, start: float):
+    """Level, at rest in position, yawing at ``rate`` rad/s from ``start``: a yaw-free
+    hover (docs/yaw_free_flight.md spins at about 23 rad/s)."""
+    def truth(t: float) -> TruthSample:
+        psi = math.remainder(rate * (t - start), 2.0 * math.pi)
+        return TruthSample((0.0, 0.0, 0.0, 0.0, 0.0, psi, 0.0, 0.0, 0.0, 0.0, 0.0, rate),
+                           (0.0, 0.0, -G))
+    return truth
+
+
+def tilt_error_deg(out: tuple, truth: tuple) -> float:
+    """The angle between the estimated and the true body z axis (deg)."""
+    z_est = np.array(rotation_body_to_ned(*out[3:6]))[:, 2]
+    z_true = np.array(rotation_body_to_ned(*truth[3:6]))[:, 2]
+    return math.degrees(math.acos(min(1.0, float(z_est @ z_true))))
+
+
+def test_a_fast_spin_does_not_tilt_the_estimate(converged):
+    """While the vehicle spins at 23 rad/s the magnetometer samples of one fusion mean
+    are up to 50 ms (66 deg of yaw) apart: the mean must be taken in one frame and
+    fused against the attitude it belongs to, or the field's horizontal part, lagging
+    and shortened, is read as a tilt and the position estimate drifts after it."""
+    ekf, suite, t, _ = copy.deepcopy(converged)
+    truth = spinning_in_place(23.3, t)
+    tilts, dpos = [], []
+    for _ in range(10):
+        t = feed(ekf, suite, t, 1.0, truth=truth)
+        out = ekf.output()
+        tilts.append(tilt_error_deg(out, truth(t - PERIOD).state))
+        dpos.append(math.hypot(out[0], out[1]))
+    assert max(tilts) < 0.3, tilts    # at rest this filter is 0.2-0.27 deg off (its accel bias)
+    assert max(dpos) < 0.2, dpos
+    assert ekf.status().counters["mag_rejected"] == 0

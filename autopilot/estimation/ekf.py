@@ -263,8 +263,8 @@ class Ekf:
         if not self._finite("mag", s) or not self._time_ok("mag", s.time_usec):
             return False
         self._last_mag = (s.xmag, s.ymag, s.zmag)
-        if self.aligned:        # averaged, fused in the next IMU period (handle_imu)
-            self.mag.add(self._last_mag)
+        if self.aligned:        # averaged, fused in a later IMU period (handle_imu)
+            self.mag.add(self._last_mag, self.state.q)
         return True
 
     def handle_baro(self, s: BaroSample) -> bool:

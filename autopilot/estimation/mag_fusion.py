@@ -1,6 +1,15 @@
 """Magnetometer fusion: the samples averaged, the mean fused every
 ``mag_fusion_period_s``.
 
+The samples of one mean are taken in different attitudes: a vehicle spinning yaw-free at
+23 rad/s turns 66 degrees in a 50 ms mean.  Each sample is therefore rotated into NED
+with the attitude estimate of its own time as it is added, and the mean is rotated back
+into the body with the attitude of the fusion: the mean is then the field as the
+magnetometer would read it at the fusion, whatever the vehicle did in between (only the
+gyro-integrated rotation between the two times enters; a still vehicle's mean is the
+plain mean).  A mean summed in the body frame would lag the attitude and shorten the
+field's horizontal part, and ``3axis`` fusion would read both as a tilt.
+
 ``3axis`` (the default) fuses the three field components against the site's known
 Earth field rotated into the body (``m_b = R^T m_ned``, ``d m_b / d theta = [m_b x]``
 for the body-frame attitude error): the field's direction tells the tilt as well as the
@@ -9,7 +18,7 @@ field is not along.  ``heading`` fuses the tilt-compensated heading alone (EKF2'
 fusion).  Each has an innovation gate (``mag_gate`` / ``heading_gate``).  The heading of
 one sample also gives the filter its initial yaw (:meth:`MagFusion.heading`).
 
-Owns: the known field, the running mean of the samples, the magnetometer's latest
+Owns: the known field, the running mean of the samples (in NED), the magnetometer's latest
 innovation and test ratio.
 Must not: decide when a fusion may run (the filter's one-fusion-per-period schedule,
 :mod:`.ekf`), or touch the state but through :class:`.error_state.ErrorState`'s updates.
@@ -49,12 +58,15 @@ class MagFusion:
         return wrap(tilt_compensated_heading(*mag, phi, theta)
                     + math.radians(self.params.mag_declination_deg))
 
-    def add(self, mag: tuple) -> None:
-        """One sample into the running mean."""
+    def add(self, mag: tuple, q: list) -> None:
+        """One sample into the running mean, rotated into NED by ``q``, the attitude
+        estimate (body -> NED) at the sample's time."""
+        R = quat_to_rotation(*q)
+        mx, my, mz = mag
         m = self._sum
-        m[0] += mag[0]
-        m[1] += mag[1]
-        m[2] += mag[2]
+        m[0] += R[0][0] * mx + R[0][1] * my + R[0][2] * mz
+        m[1] += R[1][0] * mx + R[1][1] * my + R[1][2] * mz
+        m[2] += R[2][0] * mx + R[2][1] * my + R[2][2] * mz
         self._n += 1
 
     def due(self, t_usec: int) -> bool:
@@ -66,7 +78,9 @@ class MagFusion:
         """Fuse the mean of the samples since the last fusion and start a new one; True
         when it passed its gate."""
         n = self._n
-        mean = (self._sum[0] / n, self._sum[1] / n, self._sum[2] / n)
+        R = quat_to_rotation(*state.q)
+        sx, sy, sz = (v / n for v in self._sum)
+        mean = tuple(R[0][i] * sx + R[1][i] * sy + R[2][i] * sz for i in range(3))
         self._sum = [0.0, 0.0, 0.0]
         self._n = 0
         self._fused_us = t_usec
