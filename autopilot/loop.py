@@ -323,6 +323,7 @@ class ControlLoop:
         return {
             "cycles": self.scheduler.cycles if not self.lockstep else self.compute.count,
             "period_error_us": self.period_error.summary() if not self.lockstep else None,
+            "spin_us": self.scheduler.spin_ns * 1e-3 if not self.lockstep else None,
             "compute_us": self.compute.summary(),
             "missed_periods": self.scheduler.missed if not self.lockstep else None,
             "missed_by_overrun": self.missed_by_overrun if not self.lockstep else None,

@@ -1,6 +1,6 @@
 """The two-process SITL measured: real-time loop timing, lockstep speed, memory.
 
-    python benchmarks/bench_sitl.py realtime [--rate 1000]   # one 95 s paper/fault_free flight
+    python benchmarks/bench_sitl.py realtime [--rate 1000] [--busy-wait]   # one 95 s flight
     python benchmarks/bench_sitl.py lockstep [--repeat 3]
     python benchmarks/bench_sitl.py memory [--minutes 30]
 
@@ -50,10 +50,13 @@ def realtime(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
         metrics, wall, _ = sitl("--scenario", args.scenario, "--stats-json", str(stats),
-                                "--rate", f"{args.rate:g}", "--quiet", "--no-twin")
+                                "--rate", f"{args.rate:g}", "--quiet", "--no-twin",
+                                *(["--busy-wait"] if args.busy_wait else []))
         timing = json.loads(stats.read_text())
     return {
-        "flight": f"{args.scenario}, real time, {args.rate:g} Hz controller, 1 kHz plant",
+        "flight": f"{args.scenario}, real time, {args.rate:g} Hz controller, 1 kHz plant"
+                  + (", busy-wait" if args.busy_wait else ""),
+        "spin_us": timing["spin_us"],
         "period_error_us": timing["period_error_us"],
         "compute_us": timing["compute_us"],
         "compute_cpu_us": timing["compute_cpu_us"],
@@ -159,6 +162,8 @@ def main() -> None:
     rt = sub.add_parser("realtime")
     rt.add_argument("--rate", type=float, default=400.0, help="control rate (Hz)")
     rt.add_argument("--scenario", default="paper/fault_free")
+    rt.add_argument("--busy-wait", action="store_true",
+                    help="the controller spins for the whole period (octo-sitl --busy-wait)")
     lk = sub.add_parser("lockstep")
     lk.add_argument("--repeat", type=int, default=3)
     mem = sub.add_parser("memory")

@@ -310,6 +310,8 @@ class Sitl:
                      str(self.args.signing_trusted_port + self.args.port_offset)]
         if self.args.sim_signing_key:
             argv += ["--sim-signing-key", self.args.sim_signing_key]
+        if self.args.busy_wait:
+            argv += ["--busy-wait"]
         argv += ["--status-lines"] if not (twin or self.args.quiet) else ["--quiet"]
         return argv
 
@@ -389,7 +391,9 @@ class Sitl:
             if rc != 0 or self.scenario is None or self.stopping:
                 return rc
             self.display.close()
-            flight = flight_from_log(log, self.scenario, self._seed())
+            flight = self._flight_from_log(log, self.scenario)
+            if flight is None:
+                return EXIT_CHILD_DIED
             twin = twin_how = None
             if self.scenario.faults and a.twin is not False:
                 if a.lockstep or a.twin:
@@ -399,8 +403,9 @@ class Sitl:
                                   Path(tmp) / "relay-twin.json" if self.faults else None)
                     if rc != 0 or self.stopping:
                         return rc
-                    twin = flight_from_log(twin_log, self.scenario.fault_free_twin(),
-                                           self._seed())
+                    twin = self._flight_from_log(twin_log, self.scenario.fault_free_twin())
+                    if twin is None:
+                        return EXIT_CHILD_DIED
                     twin_how = ("flown the same way, in lockstep" if a.lockstep
                                 else "flown the same way, in real time")
                 else:
@@ -409,6 +414,16 @@ class Sitl:
                     twin_how = "flown in process with the same core, no network"
             self.report(flight, twin, wall, twin_how)
         return 0
+
+    def _flight_from_log(self, log: Path, scenario: Scenario) -> Flight | None:
+        """The flight the controller logged; None, said, when its log is missing, empty
+        or unreadable (a controller that exited 0 without flying)."""
+        try:
+            return flight_from_log(log, scenario, self._seed())
+        except (ValueError, RuntimeError) as exc:
+            self.note(f"octo-sitl: octo-autopilot exited without a flight to report: {exc}",
+                      error=True)
+            return None
 
     def fly_twin_in_process(self) -> Flight:
         """The fault-free twin in this process (seconds, not a second real-time flight):
@@ -480,6 +495,10 @@ def main(argv=None) -> int:
                          "after the flight, --no-twin skips it)")
     ap.add_argument("--quiet", action="store_true",
                     help="no live status line (the controller's state, twice a second)")
+    ap.add_argument("--busy-wait", action="store_true",
+                    help="in real time, the flight controller spins for the whole period "
+                         "instead of sleeping (octo-autopilot --busy-wait): a CPU fully "
+                         "used, fewer late wakes on a virtual machine")
     ap.add_argument("--pin", action=argparse.BooleanOptionalAction, default=True,
                     help="pin the controller and the simulator to separate CPUs (default)")
     ap.add_argument("--port-offset", type=int, default=0, metavar="N",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from autopilot.flight_controller import FlightController
@@ -53,6 +54,10 @@ def add_common_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--rate", type=positive_arg, metavar="HZ",
                     help="control-loop rate (default: rate_hz of params/controller.yaml, "
                          "400; up to the plant's physics rate, 1000)")
+    ap.add_argument("--busy-wait", action="store_true",
+                    help="in real time, spin on the clock for the whole period instead of "
+                         "sleeping until realtime.spin_s before it: one CPU fully used, and "
+                         "no wake for the host to delay (docs/performance.md)")
     ap.add_argument("--log", metavar="FILE.csv", help="stream one CSV row per control step")
     ap.add_argument("--stats-json", metavar="FILE", help="write timing statistics at exit")
     ap.add_argument("--tlog-dir", metavar="DIR",
@@ -118,6 +123,8 @@ def main(argv=None) -> int:
         scenario = scenario.fault_free_twin()
     profile = args.profile or (scenario.profile if scenario else "paper")
     params = load_params(args.params, profile=profile, rate_hz=args.rate)
+    if args.busy_wait:          # the scheduler spins whenever a deadline is this close
+        sitl = dataclasses.replace(sitl, spin_s=params.controller.period_s)
     warn_if_exposed("octo-autopilot", args.bind)
     fc = FlightController(params, sitl, scenario=scenario, lockstep=args.lockstep,
                           sim_endpoint=args.sim, gcs_ports=args.gcs_ports, bind=args.bind,

@@ -1,7 +1,9 @@
-"""A lost vehicle ends its flight cleanly through both processes in lockstep, as in
-process: rotors 1-4 fail in a hover (no hover is left, SPEC §13).  Without a ground the
-flight ends at the loss; with one the motors are cut and the flight ends on the ground.
-The lockstep log is the in-process flight's, row for row, and the metrics say lost."""
+"""A lost vehicle ends its flight cleanly through both processes, in lockstep and in
+real time, as in process: rotors 1-4 fail in a hover (no hover is left, SPEC §13).
+Without a ground the flight ends at the loss; with one the motors are cut and the flight
+ends on the ground.  The lockstep log is the in-process flight's, row for row; in real
+time the loss comes at the in-process flight's time, give or take the loop's jitter.
+The metrics say lost, and why."""
 
 from __future__ import annotations
 
@@ -41,12 +43,13 @@ faults:
 """
 
 
-@pytest.mark.parametrize("profile", ["paper", "realistic"])
-def test_a_lost_vehicle_ends_its_lockstep_flight_as_in_process(tmp_path, profile):
+def fly_lost(tmp_path, profile: str, *runner: str) -> tuple[dict, dict]:
+    """The lost flight through ``octo-sitl`` (``runner``: its pacing options): the metrics
+    and the log, after the checks every runner must pass."""
     scenario = tmp_path / "lost.yaml"
     scenario.write_text(LOST.format(duration=4.0, profile=profile))
     out = subprocess.run([sys.executable, "-m", "sim_bridge.sitl", "--scenario", str(scenario),
-                          "--profile", profile, "--lockstep", "--speedup", "max", "--no-twin",
+                          "--profile", profile, *runner, "--no-twin",
                           "--port-offset", str(port_offset()), "--tlog-dir", "",
                           "--log", str(tmp_path / "a.csv"), "--json", str(tmp_path / "m.json")],
                          capture_output=True, text=True, timeout=300)
@@ -56,16 +59,33 @@ def test_a_lost_vehicle_ends_its_lockstep_flight_as_in_process(tmp_path, profile
     m = json.loads((tmp_path / "m.json").read_text())
     assert m["lost"] is True and m["lost_reason"].startswith("tilt")
     a = read_csv_log(tmp_path / "a.csv")
-    b = fly(load_scenario(str(scenario)), load_params(profile=profile))
+    cmd = np.column_stack([a[f"omega_cmd{i}"] for i in range(1, 9)])
+    assert np.all(np.isfinite(cmd)) and np.all(cmd >= 0.0)
+    return m, a
+
+
+@pytest.mark.parametrize("profile", ["paper", "realistic"])
+def test_a_lost_vehicle_ends_its_lockstep_flight_as_in_process(tmp_path, profile):
+    _, a = fly_lost(tmp_path, profile, "--lockstep", "--speedup", "max")
+    b = fly(load_scenario(str(tmp_path / "lost.yaml")), load_params(profile=profile))
     assert b.lost
     assert len(a["t"]) == len(b.log["t"]) < 4.0 * 400
     np.testing.assert_allclose(a["t"], b.log["t"], atol=1e-9)
     np.testing.assert_allclose(a["z"], b.log["z"], atol=1e-3)
     cmd = np.column_stack([a[f"omega_cmd{i}"] for i in range(1, 9)])
-    assert np.all(np.isfinite(cmd)) and np.all(cmd >= 0.0)
     if profile == "realistic":                    # a ground: motors off until it is down
         after = a["t"] > b.loss.t + 1e-9
         assert np.any(after) and np.all(cmd[after] == 0.0)
         assert b.impact_speed is not None and a["z"][-1] > -0.5
     else:
         assert a["t"][-1] == pytest.approx(b.loss.t)
+
+
+@pytest.mark.realtime
+def test_a_lost_vehicle_ends_its_real_time_flight(tmp_path):
+    """Real time: the loop's own clock, the simulator free-running.  The vehicle is lost
+    as in process (0.15 s after the failure) and the flight ends there."""
+    _, a = fly_lost(tmp_path, "paper")
+    b = fly(load_scenario(str(tmp_path / "lost.yaml")), load_params(profile="paper"))
+    assert b.lost
+    assert a["t"][-1] == pytest.approx(b.loss.t, abs=0.05)
