@@ -257,6 +257,7 @@ class FlightController:
             "cycles": loop["cycles"],
             "armed_cycles": self.control.armed_cycles,
             "period_error_us": loop["period_error_us"],
+            "spin_us": loop["spin_us"],
             "compute_us": loop["compute_us"],
             "missed_periods": loop["missed_periods"],
             "missed_by_overrun": loop["missed_by_overrun"],
