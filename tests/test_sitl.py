@@ -63,6 +63,7 @@ def test_hover_through_two_processes(procs, tmp_path):
     assert -data["z"][-1] == pytest.approx(2.0, abs=0.05)
     assert np.max(np.abs(data["x"])) < 0.05 and np.max(np.abs(data["y"])) < 0.05
     assert s["period_error_us"]["p99_us"] is not None and s["compute_us"]["p99_us"] is not None
+    assert s["spin_us"] == pytest.approx(500.0)      # realtime.spin_s of params/sitl.yaml
     assert s["sim_link"]["states"] > 1000
     gcs.close()
 
@@ -233,11 +234,13 @@ def test_a_real_time_flight_shows_its_status_and_its_twin_flown_in_process(tmp_p
     """The quick start's shape, on a short fault scenario in real time: the live status
     line while it flies (flight time, mode, altitude, rotors, authority, missed periods),
     and at the end the comparison with the fault-free twin flown in process: numbers, not
-    nulls, and the block says how the twin was flown."""
+    nulls, and the block says how the twin was flown.  With --busy-wait, passed on to the
+    controller, whose loop then spins for its whole period."""
     scenario = tmp_path / "short.yaml"
     scenario.write_text(SHORT_FAULT)
     out = subprocess.run([sys.executable, "-m", "sim_bridge.sitl", "--scenario", str(scenario),
                           "--port-offset", str(free_port_offset()), "--tlog-dir", "",
+                          "--busy-wait", "--stats-json", str(tmp_path / "stats.json"),
                           "--json", str(tmp_path / "m.json")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -255,6 +258,7 @@ def test_a_real_time_flight_shows_its_status_and_its_twin_flown_in_process(tmp_p
     assert m["max_dpos_m"] is not None and m["max_datt_deg"] is not None
     assert f"largest position deviation  {m['max_dpos_m']:.3g} m" in block
     assert "lost                        no" in block and m["lost"] is False
+    assert json.loads((tmp_path / "stats.json").read_text())["spin_us"] == pytest.approx(2500.0)
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")

@@ -66,3 +66,24 @@ def test_missed_periods_are_told_apart_by_cause():
     assert loop.host_stalls.count == 1 and 4900 <= loop.host_stalls.max <= 5100
     s = loop.stats()
     assert s["missed_by_overrun"] == 1 and s["missed_by_host_stall"] == 2
+
+
+def test_a_spin_as_long_as_the_period_never_sleeps():
+    """--busy-wait: the scheduler spins on the clock up to every deadline, it never calls
+    sleep, and it still wakes at the deadlines, not before them."""
+    from octo_common.timing import DeadlineScheduler
+
+    now = [0]
+    slept = []
+
+    def clock():
+        now[0] += 7_000                   # each read of the clock takes 7 us
+        return now[0]
+
+    sched = DeadlineScheduler(0.0025, 0.0025, clock_ns=clock, sleep=slept.append)
+    sched.start()
+    wakes = [sched.wait() for _ in range(5)]
+    assert slept == []
+    assert all(wake >= deadline for deadline, wake in wakes)
+    assert [d for d, _ in wakes] == [wakes[0][0] + k * 2_500_000 for k in range(5)]
+    assert sched.missed == 0
