@@ -9,7 +9,12 @@ period, and the simulator can call it the same way.
 :func:`octo_common.metrics.loss_of_vehicle` applies the same criterion to a whole log
 after the fact; the two agree row for row.
 
-Owns: the loss criterion and the latch of the first loss.
+How the simulator says the vehicle touched the ground (:func:`ground_contact_notice`),
+and how ``octo-sitl`` reads the speed back from its output
+(:func:`ground_contact_speed`): the impact speed of a lost vehicle's metrics, as the
+in-process runner takes it from the plant.
+
+Owns: the loss criterion, the latch of the first loss, the ground-contact notice.
 Must not: decide what happens after a loss (the runner cuts the motors or ends the
 flight), or touch a clock, a socket or a file.
 """
@@ -69,3 +74,23 @@ class LossMonitor:
         if self.loss is None:
             self.loss = loss_of_vehicle(t, state, z_ref, self.limits)
         return self.loss
+
+
+#: The simulator's line when the vehicle touches the ground (a landing or an impact).
+GROUND_CONTACT = "ground contact at "
+
+
+def ground_contact_notice(speed_mps: float, t: float) -> str:
+    return f"{GROUND_CONTACT}{speed_mps:.3f} m/s (t={t:.3f} s)"
+
+
+def ground_contact_speed(lines) -> float | None:
+    """The speed of the last ground contact said in ``lines`` (m/s), else None."""
+    for line in reversed(lines):
+        at = line.find(GROUND_CONTACT)
+        if at >= 0:
+            try:
+                return float(line[at + len(GROUND_CONTACT):].split()[0])
+            except (ValueError, IndexError):
+                continue
+    return None

@@ -133,6 +133,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from octo_common import failures, hil, signing
+from octo_common.loss import ground_contact_notice
 from octo_common.mavlink_codec import HIL_ACTUATOR_CONTROLS, resign_frames
 from octo_common.mavlink_udp import MavlinkUdp
 from octo_common.params import Params
@@ -295,6 +296,7 @@ class Simulator:
         self.pending_faults = list(self.scenario.faults) if self.scenario is not None else []
         # simulated sensors (a profile flying on the EKF), new with the plant
         self.sensors = sensors_for(self.params, self.home, self.seed)
+        self._contact_said_t = None          # the plant's last ground contact, said
         self.start_usec = 0                  # simulation time at arming
         self.held_steps = 0                  # real time: physics steps held before arming
         self._held_omega = None              # the rotor speeds the held states report
@@ -321,6 +323,14 @@ class Simulator:
     # ------------------------------------------------------------- helpers
     def say(self, line: str) -> None:
         self._out(line)
+
+    def _say_ground_contact(self) -> None:
+        """Say the plant's newest touch of the ground, once (``octo-sitl`` reads a lost
+        vehicle's impact speed from it)."""
+        t = self.plant.last_impact_t
+        if t is not None and t != self._contact_said_t:
+            self._contact_said_t = t
+            self.say(ground_contact_notice(self.plant.last_impact_speed, t))
 
     @staticmethod
     def warn(line: str) -> None:
@@ -612,6 +622,7 @@ class Simulator:
                 self.sleep(wait_ns / NS_PER_S)
         self.apply_due_faults(self._period_start_s())
         self.plant.advance(cmd.omega_cmd if cmd.armed else ZERO_COMMAND, self.period_s)
+        self._say_ground_contact()
         self.steps += 1
         self.counters.physics_steps += 1
         self.time_usec = self.start_usec + self.steps * self.period_us
@@ -698,6 +709,7 @@ class Simulator:
                 self.steps += 1
                 if sensors is not None:
                     sensors.sample(self._realtime_usec(), self.plant)
+            self._say_ground_contact()
             self.counters.physics_steps += due
         self.steps_since_base += due
         if rebase:

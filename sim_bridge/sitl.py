@@ -44,6 +44,7 @@ from octo_common.cli import (
     write_json,
 )
 from octo_common.flight_log import COLUMNS, ESTIMATE_COLUMNS, read_csv_log, write_csv
+from octo_common.loss import ground_contact_speed
 from octo_common.metrics import Flight, comparison_block, flight_metrics
 from octo_common.params import load_params
 from octo_common.scenario import Scenario, load_scenario
@@ -220,6 +221,7 @@ class Sitl:
         self.stopping = False
         self.faults: FaultSpec | None = args.sim_link_faults
         self.relay_stats: dict = {}          # "flight" / "twin" -> the relay's counters
+        self.sim_lines: dict = {}            # twin? -> the simulator's output lines
 
     def note(self, text: str, error: bool = False) -> None:
         """A line of octo-sitl's own (above the live status line on a terminal)."""
@@ -363,6 +365,7 @@ class Sitl:
             for child in reversed(self.children):
                 child.stop()
             self.children = []
+            self.sim_lines[twin] = sim.lines
             if relay_stats is not None and relay_stats.exists():
                 self.relay_stats["twin" if twin else "flight"] = json.loads(
                     relay_stats.read_text())
@@ -439,6 +442,9 @@ class Sitl:
                twin_how: str | None = None) -> None:
         a = self.args
         result = flight_metrics(flight, self.params, twin)
+        if result["lost"] and result["impact_speed_mps"] is None:
+            # a lost vehicle on the ground: the simulator said how fast it hit
+            result["impact_speed_mps"] = ground_contact_speed(self.sim_lines.get(False, ()))
         if twin is not None:
             result["twin_flown"] = twin_how
             how = "real time" if not a.lockstep else "lockstep"

@@ -98,3 +98,13 @@ def test_with_a_ground_the_vehicle_falls_hits_and_stays(paper_params):
     assert log["t"][-1] < 6.0 - 0.5                              # ended at the impact
     m = flight_metrics(flight, params)
     assert m["lost"] is True and m["impact_speed_mps"] == flight.impact_speed
+
+
+def test_the_ground_contact_notice_reads_back():
+    """The simulator's line and what octo-sitl reads from its output: the last contact."""
+    from octo_common.loss import ground_contact_notice, ground_contact_speed
+
+    lines = ["armed", "[sim] " + ground_contact_notice(0.41, 3.0), "noise",
+             ground_contact_notice(5.2345, 7.25), "ground contact at garbage"]
+    assert ground_contact_speed(lines) == pytest.approx(5.2345, abs=5e-4)
+    assert ground_contact_speed(["nothing here"]) is None

@@ -66,7 +66,7 @@ def fly_lost(tmp_path, profile: str, *runner: str) -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
 def test_a_lost_vehicle_ends_its_lockstep_flight_as_in_process(tmp_path, profile):
-    _, a = fly_lost(tmp_path, profile, "--lockstep", "--speedup", "max")
+    m, a = fly_lost(tmp_path, profile, "--lockstep", "--speedup", "max")
     b = fly(load_scenario(str(tmp_path / "lost.yaml")), load_params(profile=profile))
     assert b.lost
     assert len(a["t"]) == len(b.log["t"]) < 4.0 * 400
@@ -77,15 +77,26 @@ def test_a_lost_vehicle_ends_its_lockstep_flight_as_in_process(tmp_path, profile
         after = a["t"] > b.loss.t + 1e-9
         assert np.any(after) and np.all(cmd[after] == 0.0)
         assert b.impact_speed is not None and a["z"][-1] > -0.5
+        # the simulator says the impact; octo-sitl reports it as the in-process runner does
+        assert m["impact_speed_mps"] == pytest.approx(b.impact_speed, abs=1e-3)
     else:
         assert a["t"][-1] == pytest.approx(b.loss.t)
 
 
 @pytest.mark.realtime
-def test_a_lost_vehicle_ends_its_real_time_flight(tmp_path):
+@pytest.mark.parametrize("profile", ["paper", "realistic"])
+def test_a_lost_vehicle_ends_its_real_time_flight(tmp_path, profile):
     """Real time: the loop's own clock, the simulator free-running.  The vehicle is lost
-    as in process (0.15 s after the failure) and the flight ends there."""
-    _, a = fly_lost(tmp_path, "paper")
-    b = fly(load_scenario(str(tmp_path / "lost.yaml")), load_params(profile="paper"))
+    as in process (0.15 s after the failure); without a ground the flight ends there,
+    with one the motors stay off until the vehicle is down."""
+    m, a = fly_lost(tmp_path, profile)
+    b = fly(load_scenario(str(tmp_path / "lost.yaml")), load_params(profile=profile))
     assert b.lost
-    assert a["t"][-1] == pytest.approx(b.loss.t, abs=0.05)
+    if profile == "realistic":
+        cmd = np.column_stack([a[f"omega_cmd{i}"] for i in range(1, 9)])
+        after = a["t"] > b.loss.t + 0.05
+        assert np.any(after) and np.all(cmd[after] == 0.0)
+        assert a["z"][-1] > -0.5 and m["impact_speed_mps"] is not None
+        assert m["impact_speed_mps"] == pytest.approx(b.impact_speed, rel=0.1)
+    else:
+        assert a["t"][-1] == pytest.approx(b.loss.t, abs=0.05)
