@@ -140,6 +140,7 @@ from octo_common.params import Params
 from octo_common.scenario import Scenario
 from octo_common.sitl_config import SitlParams
 from octo_common.timing import poll_readable
+from sim_bridge.failure_commands import inject_failure
 from sim_bridge.plant import N_ROTORS, OctorotorPlant
 from sim_bridge.sensor_link import sensors_for
 from sim_bridge.signal_wake import SignalWake
@@ -505,11 +506,10 @@ class Simulator:
             self.command_realtime(cmd, now_ns, seq)
 
     def handle_command(self, msg, now_ns: int) -> None:
-        """A COMMAND_LONG from the controller: MAV_CMD_INJECT_FAILURE is applied to the
-        plant at once (the fault is physical; the controller learns of it only through
-        the rotor speeds); the COMMAND_ACK carries the simulation time it took effect
-        (ms, ``result_param2``).  MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 1) resets the
-        simulation while disarmed.  Other commands: UNSUPPORTED."""
+        """A COMMAND_LONG from the controller: MAV_CMD_INJECT_FAILURE is applied at once
+        (:mod:`sim_bridge.failure_commands`); the COMMAND_ACK carries the simulation time
+        it took effect (ms, ``result_param2``).  MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        (param1 1) resets the simulation while disarmed.  Other commands: UNSUPPORTED."""
         if msg.target_system != self.sitl.sim_system_id or \
                 msg.target_component != self.sitl.sim_component_id:
             self.counters.foreign += 1
@@ -521,51 +521,19 @@ class Simulator:
             else:
                 self.reset(now_ns)
                 result = mavlink.MAV_RESULT_ACCEPTED
-        elif msg.command == mavlink.MAV_CMD_INJECT_FAILURE and \
-                failures.SENSOR_UNIT_NAMES.get(msg.param1) is not None:
-            result = self.inject_sensor_failure(msg)
         elif msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
-            try:
-                faults = failures.faults_of(msg.param1, msg.param2, msg.param3, msg.param4,
-                                        self.time_usec / US_PER_S)
-            except ValueError as exc:
-                self.warn(f"failure injection refused: {exc}")
-                result = mavlink.MAV_RESULT_DENIED
-            else:
-                if faults is None:
-                    result = mavlink.MAV_RESULT_UNSUPPORTED
-                else:
-                    for fault in faults:
-                        self.plant.apply_fault(fault)
-                        self.counters.faults_applied += 1
-                    what = failures.describe(faults)
-                    self.say(f"fault by command t={self.time_usec / US_PER_S:.3f} s: {what}")
-                    result = mavlink.MAV_RESULT_ACCEPTED
+            outcome = inject_failure((msg.param1, msg.param2, msg.param3, msg.param4),
+                                     self.time_usec / US_PER_S, self.plant, self.sensors,
+                                     self.params.profile.name)
+            self.counters.faults_applied += outcome.faults_applied
+            if outcome.warned:
+                self.warn(outcome.warned)
+            if outcome.said:
+                self.say(outcome.said)
+            result = outcome.result
         self.link.send(mavlink.MAVLink_command_ack_message(
             msg.command, result, 0, int(self.time_usec // 1000) & 0x7FFFFFFF,
             self.sitl.system_id, self.sitl.component_id))
-
-    def inject_sensor_failure(self, msg) -> int:
-        """A sensor failure by command (with simulated sensors): applied to the samples
-        delivered from now on; the line printed says where the vehicle was."""
-        try:
-            failure = failures.sensor_failure_of(msg.param1, msg.param2, msg.param3)
-        except ValueError as exc:
-            self.warn(f"failure injection refused: {exc}")
-            return mavlink.MAV_RESULT_DENIED
-        if self.sensors is None:
-            self.warn(f"failure injection refused: {failure.describe()}: profile "
-                      f"{self.params.profile.name} simulates no sensors")
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        try:
-            self.sensors.inject(failure)
-        except ValueError as exc:
-            self.warn(f"failure injection refused: {exc}")
-            return mavlink.MAV_RESULT_DENIED
-        x, y, z = self.plant.state[:3]
-        self.say(f"sensor failure by command t={self.time_usec / US_PER_S:.3f} s: "
-                 f"{failure.describe()} (vehicle at N {x:.3f} E {y:.3f} D {z:.3f} m)")
-        return mavlink.MAV_RESULT_ACCEPTED
 
     def _controller_silent(self, now_ns: int) -> bool:
         """True when the connected controller has sent no actuator command for the motor
