@@ -134,7 +134,9 @@ def test_a_gps_loss_in_hover_lands_within_3_m_of_where_it_was_lost(ekf_vehicle):
     g.wait(lambda g: not g.latest["SYS_STATUS"].onboard_control_sensors_health & GPS_BIT
            and g.latest["GPS_RAW_INT"].fix_type == M.GPS_FIX_TYPE_NO_GPS, 30.0,
            "the GPS reported lost")
-    assert g.mode() == modes.LAND
+    # the mode is the HEARTBEAT's (1 Hz of wall time): the STATUSTEXT and the faster
+    # streams above can come before the first HEARTBEAT that says LAND
+    g.wait(lambda g: g.mode() == modes.LAND, 3.0, "LAND in the HEARTBEAT")
     g.wait(lambda g: not g.armed(), 180.0, "landed and disarmed")
     # EXTENDED_SYS_STATE streams at 1 Hz of wall time, apart from the HEARTBEAT that
     # said disarmed: the next one says on the ground
