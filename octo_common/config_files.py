@@ -47,7 +47,12 @@ def params_dir() -> Path:
     return Path(str(resources.files("octo_params")))
 
 
-class _Loader(yaml.SafeLoader):
+#: libyaml's parser where PyYAML was built with it (several times faster; every process
+#: reads its parameter files at start), else the pure-Python one.
+_SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _Loader(_SafeLoader):
     """YAML 1.1 reads ``1e-3`` (no dot) as a string; parameter files mean a number."""
 
 

@@ -24,6 +24,7 @@ Must not: compute metrics (metrics.py does).
 from __future__ import annotations
 
 import csv
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -89,9 +90,50 @@ def write_csv(path: str | Path, columns, rows: np.ndarray) -> None:
 def read_csv_log(path: str | Path) -> dict[str, np.ndarray]:
     """Read a log written by :func:`write_csv` (or any CSV with a header of column names).
 
-    Raises ValueError naming the file on a missing, empty or garbled file.
+    A blank cell reads as NaN.  Raises ValueError naming the file on a missing, empty or
+    garbled file.
     """
     path = Path(path)
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            first = fh.readline()
+            header = [name.strip() for name in next(csv.reader([first]), [])]
+            values = _read_numbers(fh, len(header)) if header else None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read log: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text CSV log") from None
+    if values is None:               # not a plain table of numbers: read it cell by cell
+        return _read_csv_log_by_cell(path)
+    _check_header(path, header)
+    return {name: values[:, j] for j, name in enumerate(header)}
+
+
+def _read_numbers(fh, n_columns: int) -> np.ndarray | None:
+    """The rest of ``fh`` as rows of ``n_columns`` numbers, read by numpy's CSV parser
+    (the same values as ``float`` of each cell); None when it is anything else (a blank
+    cell, a short row, text), for the careful reader to judge."""
+    try:
+        with warnings.catch_warnings():          # a header alone: "input contained no data"
+            warnings.simplefilter("ignore", UserWarning)
+            values = np.loadtxt(fh, delimiter=",", ndmin=2, comments=None, dtype=float)
+    except ValueError:
+        return None
+    if values.size == 0:
+        return np.empty((0, n_columns))
+    return values if values.shape[1] == n_columns else None
+
+
+def _check_header(path: Path, header: list[str]) -> None:
+    if any(not name for name in header):
+        raise ValueError(f"{path}: blank column name in the header")
+    if len(set(header)) != len(header):
+        raise ValueError(f"{path}: repeated column name in the header")
+
+
+def _read_csv_log_by_cell(path: Path) -> dict[str, np.ndarray]:
+    """:func:`read_csv_log` one cell at a time: blank cells as NaN, and the line and
+    column of the first cell that is not a number."""
     try:
         with open(path, encoding="utf-8", newline="") as fh:
             rows = [row for row in csv.reader(fh) if row]
@@ -102,10 +144,7 @@ def read_csv_log(path: str | Path) -> dict[str, np.ndarray]:
     if not rows:
         raise ValueError(f"{path}: empty log")
     header = [name.strip() for name in rows[0]]
-    if any(not name for name in header):
-        raise ValueError(f"{path}: blank column name in the header")
-    if len(set(header)) != len(header):
-        raise ValueError(f"{path}: repeated column name in the header")
+    _check_header(path, header)
     values = np.empty((len(rows) - 1, len(header)))
     for line, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
