@@ -79,3 +79,7 @@ ekf:
   # ---- the rates given to the controller: gyro minus estimated bias, through a
   # first-order low-pass of this cut-off (0: none)
   rate_filter_hz: 0.0
+  # ---- the position and velocity handed on: each fusion's correction fed in over this
+  # time constant (0: the filter's state as it is) [EKF2_TAU_POS, EKF2_TAU_VEL]
+  output_tau_pos_s: 0.25
+  output_tau_vel_s: 0.25

@@ -207,12 +207,62 @@ def test_rejects_a_100_m_gps_jump_and_counts_it(converged):
 
 def test_a_gps_jump_that_stays_resets_the_position(converged):
     ekf, suite, t, _ = copy.deepcopy(converged)
-    feed(ekf, suite, t, 7.0,
-         mutate=lambda s: shifted_north(s, 100.0) if isinstance(s, GpsSample) else s)
+    def north(s):
+        return shifted_north(s, 100.0) if isinstance(s, GpsSample) else s
+
+    end = t + 7.0
+    while ekf.status().counters["gps_resets"] == 0 and t < end:
+        t = feed(ekf, suite, t, 0.05, mutate=north)
+    # a reset is handed on as it is, not fed in over output_tau_pos_s
+    assert ekf.state.output()[0] > 99.0
+    assert abs(ekf.output()[0] - ekf.state.output()[0]) < 0.1
+    feed(ekf, suite, t, end - t, mutate=north)
     status = ekf.status()
     assert status.counters["gps_resets"] == 1
     assert status.counters["gps_pos_rejected"] >= 45
     assert_allclose(ekf.output()[0], 100.0, atol=0.5)
+
+
+def _fly_with_gps_shifted(ekf, suite, t: float, metres: float, seconds: float) -> np.ndarray:
+    """Rest with every GPS sample ``metres`` north of the truth; per control period the
+    filter's north position and the one handed on."""
+    rows = []
+    for k in range(round(seconds / PERIOD)):
+        tk = t + k * PERIOD
+        for s in suite.sample(tk, rest(tk)):
+            ekf.handle(shifted_north(s, metres) if isinstance(s, GpsSample) else s)
+        rows.append((ekf.state.output()[0], ekf.output()[0]))
+    return np.array(rows)
+
+
+def test_a_gps_correction_reaches_the_output_over_its_time_constant(converged):
+    """EKF2's output predictor (EKF2_TAU_POS): a fusion moves the filter's position in
+    one step; the position handed on takes the step in over ``output_tau_pos_s``."""
+    ekf, suite, t, _ = copy.deepcopy(converged)
+    tau = ekf.params.output_tau_pos_s
+    assert tau == 0.25
+    rows = _fly_with_gps_shifted(ekf, suite, t, 0.5, 4.0)
+    filter_x, out_x = rows.T
+    step_filter = np.max(np.abs(np.diff(filter_x)))
+    step_out = np.max(np.abs(np.diff(out_x)))
+    print(f"largest change in a control period: filter {step_filter * 1e3:.1f} mm, "
+          f"handed on {step_out * 1e3:.2f} mm")
+    assert step_filter > 0.01                       # the fusions step the filter
+    assert step_out < 0.1 * step_filter             # the output ramps
+    # a step reaches the output as 1 - exp(-t / tau): after 4 s the two agree to within
+    # what the last fusions' steps leave pending (each a few mm, decaying over tau)
+    assert abs(out_x[-1] - filter_x[-1]) < 2.0 * step_filter
+    assert out_x[-1] > 0.2                          # and both went most of the way north
+
+
+def test_with_no_time_constant_the_output_is_the_filter_state(setup):
+    sensors, est = setup
+    ekf, suite = new_filter((sensors, dataclasses.replace(est, output_tau_pos_s=0.0,
+                                                          output_tau_vel_s=0.0)))
+    t = feed(ekf, suite, 0.0, 25.0)
+    rows = _fly_with_gps_shifted(ekf, suite, t, 0.5, 1.0)
+    assert_allclose(rows[:, 1], rows[:, 0], rtol=0.0, atol=0.0)
+    assert ekf.output() == ekf.state.output()
 
 
 def test_nan_fields_are_refused_and_counted(converged):

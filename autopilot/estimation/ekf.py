@@ -26,8 +26,10 @@ says what stands in for it).
 
 The parts, one module each: :mod:`.error_state` (the nominal state, the covariance, the
 IMU prediction and the measurement updates), :mod:`.gps_fusion` (the fix, the origin,
-the delay buffer, the GPS's fusions and timers), :mod:`.baro_fusion` and
-:mod:`.mag_fusion`.  This module composes them: it takes the samples, refuses the bad
+the delay buffer, the GPS's fusions and timers), :mod:`.baro_fusion`,
+:mod:`.mag_fusion` and :mod:`.output_smoothing` (the position and velocity handed on,
+each fusion's correction fed in over ``output_tau_*_s`` as EKF2's output predictor
+does).  This module composes them: it takes the samples, refuses the bad
 ones, aligns the attitude, schedules the fusions and reports the status.
 
 At most one fusion runs per IMU sample (control period): a baro or GPS fusion that
@@ -72,6 +74,7 @@ from autopilot.estimation.baro_fusion import BaroFusion
 from autopilot.estimation.error_state import BA, BB, BG, N_STATES, POS, TH, VEL, ErrorState
 from autopilot.estimation.gps_fusion import GpsFusion
 from autopilot.estimation.mag_fusion import MagFusion
+from autopilot.estimation.output_smoothing import OutputSmoothing
 from autopilot.estimation.params import EkfParams
 from autopilot.estimation.status import (
     COUNTER_NAMES,
@@ -118,6 +121,7 @@ class Ekf:
         self.gps = GpsFusion(params, origin)
         self.baro = BaroFusion(params)
         self.mag = MagFusion(params)
+        self.smoothing = OutputSmoothing(params.output_tau_pos_s, params.output_tau_vel_s)
         # time
         jump = round(params.max_time_jump_s * 1e6)
         self._guards = {k: TimeGuard(jump) for k in ("imu", "mag", "baro", "gps")}
@@ -202,6 +206,7 @@ class Ekf:
             self._intake["imu_gaps"] += 1
             dt = self.params.imu_max_dt_s
         self.time_usec = s.time_usec
+        self.smoothing.advance(self.state, dt)
         self.state.predict(s, dt)
         if dt > 0.0:
             self.gps.record(self.time_usec, self.state)
@@ -302,8 +307,9 @@ class Ekf:
     # =============================================================== output
 
     def output(self) -> tuple:
-        """``(x, y, z, phi, theta, psi, vx, vy, vz, p, q, r)`` at the last IMU sample."""
-        return self.state.output()
+        """``(x, y, z, phi, theta, psi, vx, vy, vz, p, q, r)`` at the last IMU sample, the
+        position and velocity through :mod:`.output_smoothing`."""
+        return self.smoothing.apply(self.state.output(), self.state)
 
     def horizontal_position_ok(self) -> bool:
         """The GPS position fused within ``gps_timeout_s`` and the horizontal position std

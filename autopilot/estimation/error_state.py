@@ -65,6 +65,7 @@ class ErrorState:
         self._rate_filter_hz = params.rate_filter_hz
         self.corr_p = [0.0, 0.0, 0.0]       # every position correction so far, summed
         self.corr_v = [0.0, 0.0, 0.0]
+        self.resets = 0                      # position/velocity resets so far
         self._dx = np.zeros(N_STATES)
         self._updates = 0
 
@@ -232,6 +233,7 @@ class ErrorState:
                                 velocity_std: float) -> None:
         """Position and velocity set to ``ned`` and ``vel`` (the jump counted in the
         corrections), their covariance rows and columns to the given stds alone."""
+        self.resets += 1
         for i in range(3):
             self.corr_p[i] += ned[i] - self.pos[i]
             self.corr_v[i] += vel[i] - self.v[i]

@@ -66,6 +66,8 @@ class EkfParams:
     converged_gyro_bias_std_rad_s: float
     gps_min_fused_s: float
     rate_filter_hz: float
+    output_tau_pos_s: float
+    output_tau_vel_s: float
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,8 @@ def parse_ekf(sec: Section) -> EkfParams:
         converged_gyro_bias_std_rad_s=n("converged_gyro_bias_std_rad_s", **_POSITIVE),
         gps_min_fused_s=n("gps_min_fused_s", lo=0.0),
         rate_filter_hz=n("rate_filter_hz", lo=0.0),
+        output_tau_pos_s=n("output_tau_pos_s", lo=0.0, hi=10.0),
+        output_tau_vel_s=n("output_tau_vel_s", lo=0.0, hi=10.0),
     )
     sec.finish()
     return ekf
