@@ -38,43 +38,57 @@ class OutputSmoothing:
     def __init__(self, tau_pos_s: float, tau_vel_s: float):
         if tau_pos_s < 0.0 or tau_vel_s < 0.0:
             raise ValueError(f"time constants must be >= 0, got {tau_pos_s}, {tau_vel_s}")
-        self.tau = (tau_pos_s,) * 3 + (tau_vel_s,) * 3
-        self.enabled = tuple(tau > 0.0 for tau in self.tau)
+        self.tau_pos_s = tau_pos_s
+        self.tau_vel_s = tau_vel_s
         self.pending = [0.0] * 6
-        self._seen: list[float] | None = None     # the state's correction sums, last seen
+        self._seen: tuple | None = None     # the state's correction sums at the last sample
         self._resets = 0
+        self._dt: float | None = None
+        self._decay = (0.0, 0.0)            # exp(-dt / tau) for position, velocity
 
-    @staticmethod
-    def _sums(state: ErrorState) -> list[float]:
-        return [*state.corr_p, *state.corr_v]
-
-    def _unseen(self, state: ErrorState) -> list[float]:
-        """The corrections made since the last IMU sample (none after a reset)."""
-        if self._seen is None or state.resets != self._resets:
-            return [0.0] * 6
-        now = self._sums(state)
-        return [now[i] - self._seen[i] for i in range(6)]
+    def _set_dt(self, dt: float) -> None:
+        self._dt = dt
+        self._decay = tuple(math.exp(-dt / tau) if tau > 0.0 else 0.0
+                            for tau in (self.tau_pos_s, self.tau_vel_s))
 
     def advance(self, state: ErrorState, dt: float) -> None:
         """At an IMU sample, before its prediction: the corrections made since the last
         one join the pending ones, and ``dt`` of the decay passes."""
-        if state.resets != self._resets:           # a reset: the output jumps with it
-            self.pending = [0.0] * 6
+        cp, cv = state.corr_p, state.corr_v
+        seen = self._seen
+        pending = self.pending
+        if seen is None or state.resets != self._resets:   # a reset: the output jumps
+            pending[:] = (0.0,) * 6
             self._resets = state.resets
         else:
-            new = self._unseen(state)
-            pending, tau = self.pending, self.tau
-            for i in range(6):
-                if self.enabled[i]:
-                    pending[i] = (pending[i] + new[i]) * math.exp(-dt / tau[i])
-        self._seen = self._sums(state)
+            if dt != self._dt:
+                self._set_dt(dt)
+            fp, fv = self._decay
+            for i in range(3):
+                pending[i] = (pending[i] + (cp[i] - seen[i])) * fp
+                pending[3 + i] = (pending[3 + i] + (cv[i] - seen[3 + i])) * fv
+        self._seen = (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2])
 
     def apply(self, out: tuple, state: ErrorState) -> tuple:
         """The filter's ``out`` (``x y z phi theta psi vx vy vz p q r``) less what has
-        not been handed on yet."""
-        if not any(self.enabled):
+        not been handed on yet: the pending corrections and those made since the last
+        IMU sample."""
+        on_p, on_v = self.tau_pos_s > 0.0, self.tau_vel_s > 0.0
+        if not (on_p or on_v):
             return out
-        unseen = self._unseen(state)
-        held = [(self.pending[i] + unseen[i]) if self.enabled[i] else 0.0 for i in range(6)]
-        return (out[0] - held[0], out[1] - held[1], out[2] - held[2], out[3], out[4], out[5],
-                out[6] - held[3], out[7] - held[4], out[8] - held[5], out[9], out[10], out[11])
+        seen = self._seen
+        if seen is None or state.resets != self._resets:
+            return out                       # nothing pending since the start or a reset
+        cp, cv = state.corr_p, state.corr_v
+        pend = self.pending
+        x, y, z = out[0], out[1], out[2]
+        vx, vy, vz = out[6], out[7], out[8]
+        if on_p:
+            x -= pend[0] + (cp[0] - seen[0])
+            y -= pend[1] + (cp[1] - seen[1])
+            z -= pend[2] + (cp[2] - seen[2])
+        if on_v:
+            vx -= pend[3] + (cv[0] - seen[3])
+            vy -= pend[4] + (cv[1] - seen[4])
+            vz -= pend[5] + (cv[2] - seen[5])
+        return (x, y, z, out[3], out[4], out[5], vx, vy, vz, out[9], out[10], out[11])
