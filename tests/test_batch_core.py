@@ -77,7 +77,7 @@ def fly_both(profile: str, seconds: float, yaw_free: bool = True):
             pl.advance(o.omega_cmd, period)
         for j, pl in enumerate(scalar_plants):
             assert_allclose(plant.X[:, j], pl.state, rtol=0, atol=1e-9, err_msg=f"{t} {j}")
-    return plant, batch, handed, scalar_cores, authorities
+    return plant, batch, handed, scalar_cores, authorities, out
 
 
 @pytest.mark.parametrize("profile", ["paper", "realistic"])
@@ -85,7 +85,7 @@ def test_batched_flights_are_the_scalar_flights(profile):
     """Each flight of a batch within 1e-9 (m, rad, rad/s) of the same flight flown alone,
     at every period, through the climb, the faults, their detection by the FDI and the
     hand-over of a flight that gives yaw up."""
-    plant, batch, handed, scalar_cores, authorities = fly_both(profile, 6.0)
+    plant, batch, handed, scalar_cores, authorities, _ = fly_both(profile, 6.0)
     assert list(handed) == [4]                           # 1+2: yaw given up, flown alone
     assert handed[4].mode == "yaw_free" and scalar_cores[4].mode == "yaw_free"
     assert np.min(batch.fdi.w[[1, 3, 5, 7], 1]) < 0.01   # the FDI saw Fig. 4's set fail
@@ -98,9 +98,9 @@ def test_batched_flights_are_the_scalar_flights(profile):
 def test_without_yaw_free_flight_the_guard_changes_authority_in_the_batch():
     """With yaw-free flight off, the pair 1+2 stays in the batch: eq. 42's guard gives
     yaw up (authority ``no_yaw``), as the scalar allocator does, to 1e-9."""
-    _, batch, handed, _, authorities = fly_both("paper", 4.0, yaw_free=False)
+    _, _, handed, _, authorities, last = fly_both("paper", 4.0, yaw_free=False)
     assert handed == {} and authorities == {"full", "no_yaw"}
-    assert batch._authority[4] == AUTHORITY_CODES["no_yaw"]
+    assert last.authority[4] == AUTHORITY_CODES["no_yaw"]
 
 
 def test_the_batched_core_refuses_what_it_does_not_fly():

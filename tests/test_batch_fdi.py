@@ -90,7 +90,8 @@ def test_a_run_longer_than_max_run_drops_its_oldest_samples_as_the_scalar_list()
         meas = cmd.copy()
         meas[3] = 300.0 * (1.0 - np.array(slopes) * s)
         w = batch.update(meas, cmd, PERIOD)
-        longest = max(longest, int(batch._run_len.max()))
+        longest = max(longest, *(len(run) for j in range(len(slopes))
+                                 for rotor in batch.state_of(j).runs for run in rotor))
         for j, f in enumerate(scalar):
             assert_allclose(w[:, j], f.update(tuple(meas[:, j]), tuple(cmd[:, j]), PERIOD),
                             rtol=0, atol=1e-12, err_msg=f"{s} {j}")
