@@ -246,6 +246,12 @@ class ErrorState:
             for i in range(3):
                 P[block + i, block + i] = std * std
 
+    def corrections(self) -> tuple[tuple, int]:
+        """Every position and velocity correction so far, summed (N, E, D position, then
+        velocity; resets included), and the number of resets among them."""
+        cp, cv = self.corr_p, self.corr_v
+        return (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2]), self.resets
+
     # =============================================================== output
 
     def output(self) -> tuple:

@@ -54,20 +54,20 @@ class OutputSmoothing:
     def advance(self, state: ErrorState, dt: float) -> None:
         """At an IMU sample, before its prediction: the corrections made since the last
         one join the pending ones, and ``dt`` of the decay passes."""
-        cp, cv = state.corr_p, state.corr_v
+        sums, resets = state.corrections()
         seen = self._seen
         pending = self.pending
-        if seen is None or state.resets != self._resets:   # a reset: the output jumps
+        if seen is None or resets != self._resets:       # a reset: the output jumps
             pending[:] = (0.0,) * 6
-            self._resets = state.resets
+            self._resets = resets
         else:
             if dt != self._dt:
                 self._set_dt(dt)
             fp, fv = self._decay
             for i in range(3):
-                pending[i] = (pending[i] + (cp[i] - seen[i])) * fp
-                pending[3 + i] = (pending[3 + i] + (cv[i] - seen[3 + i])) * fv
-        self._seen = (cp[0], cp[1], cp[2], cv[0], cv[1], cv[2])
+                pending[i] = (pending[i] + (sums[i] - seen[i])) * fp
+                pending[3 + i] = (pending[3 + i] + (sums[3 + i] - seen[3 + i])) * fv
+        self._seen = sums
 
     def apply(self, out: tuple, state: ErrorState) -> tuple:
         """The filter's ``out`` (``x y z phi theta psi vx vy vz p q r``) less what has
@@ -77,18 +77,18 @@ class OutputSmoothing:
         if not (on_p or on_v):
             return out
         seen = self._seen
-        if seen is None or state.resets != self._resets:
+        sums, resets = state.corrections()
+        if seen is None or resets != self._resets:
             return out                       # nothing pending since the start or a reset
-        cp, cv = state.corr_p, state.corr_v
         pend = self.pending
         x, y, z = out[0], out[1], out[2]
         vx, vy, vz = out[6], out[7], out[8]
         if on_p:
-            x -= pend[0] + (cp[0] - seen[0])
-            y -= pend[1] + (cp[1] - seen[1])
-            z -= pend[2] + (cp[2] - seen[2])
+            x -= pend[0] + (sums[0] - seen[0])
+            y -= pend[1] + (sums[1] - seen[1])
+            z -= pend[2] + (sums[2] - seen[2])
         if on_v:
-            vx -= pend[3] + (cv[0] - seen[3])
-            vy -= pend[4] + (cv[1] - seen[4])
-            vz -= pend[5] + (cv[2] - seen[5])
+            vx -= pend[3] + (sums[3] - seen[3])
+            vy -= pend[4] + (sums[4] - seen[4])
+            vz -= pend[5] + (sums[5] - seen[5])
         return (x, y, z, out[3], out[4], out[5], vx, vy, vz, out[9], out[10], out[11])
