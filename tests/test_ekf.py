@@ -380,6 +380,35 @@ def spinning_in_place(rate: float, start: float):
     return truth
 
 
+def spinning_up(rate: float, start: float, ramp_s: float):
+    """Level, at rest in position, the yaw rate rising from 0 at ``start`` to ``rate``
+    over ``ramp_s`` and held: a yaw-free hover's spin-up."""
+    def truth(t: float) -> TruthSample:
+        u = min(max(t - start, 0.0), ramp_s)
+        psi = 0.5 * rate / ramp_s * u * u + rate * max(t - start - ramp_s, 0.0)
+        r = rate * u / ramp_s
+        return TruthSample((0.0, 0.0, 0.0, 0.0, 0.0, math.remainder(psi, 2.0 * math.pi),
+                            0.0, 0.0, 0.0, 0.0, 0.0, r), (0.0, 0.0, -G))
+    return truth
+
+
+def test_a_spin_up_leaves_no_heading_error(setup):
+    """The attitude turns by the gyro's mean over each IMU step: turned by the last
+    sample alone, a spin-up to 23.3 rad/s in 1 s left the heading 1.5 deg ahead (half a
+    step of the final rate), with exact sensors."""
+    sensors, est = setup
+    ekf, suite = new_filter((sensors.ideal(), est))
+    t = feed(ekf, suite, 0.0, 25.0)
+    truth = spinning_up(23.3, t, 1.0)
+    errors = []
+    for _ in range(8):
+        t = feed(ekf, suite, t, 0.25, truth=truth)
+        psi_true = truth(t - PERIOD).state[5]
+        errors.append(math.degrees(abs(math.remainder(ekf.output()[5] - psi_true,
+                                                       2.0 * math.pi))))
+    assert max(errors) < 0.05, errors
+
+
 def tilt_error_deg(out: tuple, truth: tuple) -> float:
     """The angle between the estimated and the true body z axis (deg)."""
     z_est = np.array(rotation_body_to_ned(*out[3:6]))[:, 2]

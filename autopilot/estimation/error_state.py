@@ -62,6 +62,7 @@ class ErrorState:
         self._phi_dt = None
         self._q_diag = np.zeros(N_STATES)
         self.rates = (0.0, 0.0, 0.0)
+        self._last_gyro: tuple | None = None     # the previous IMU sample's raw rates
         self._rate_filter_hz = params.rate_filter_hz
         self.corr_p = [0.0, 0.0, 0.0]       # every position correction so far, summed
         self.corr_v = [0.0, 0.0, 0.0]
@@ -92,6 +93,15 @@ class ErrorState:
         wx, wy, wz = s.xgyro - bg[0], s.ygyro - bg[1], s.zgyro - bg[2]
         ax, ay, az = s.xacc - ba[0], s.yacc - ba[1], s.zacc - ba[2]
         self._update_rates(wx, wy, wz, dt)
+        # the attitude turns by the rate's mean over the step (trapezoidal, as PX4's IMU
+        # integrator): the last sample alone turns it early by half a step of any change
+        # in the rate (1.5 deg of heading after a spin-up to 23 rad/s)
+        last = self._last_gyro
+        self._last_gyro = (s.xgyro, s.ygyro, s.zgyro)
+        if last is not None:
+            wx = 0.5 * (last[0] + s.xgyro) - bg[0]
+            wy = 0.5 * (last[1] + s.ygyro) - bg[1]
+            wz = 0.5 * (last[2] + s.zgyro) - bg[2]
         R = quat_to_rotation(*self.q)
         # velocity and position (trapezoidal position)
         an = R[0][0] * ax + R[0][1] * ay + R[0][2] * az
