@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -94,19 +95,27 @@ def read_csv_log(path: str | Path) -> dict[str, np.ndarray]:
     garbled file.
     """
     path = Path(path)
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            first = fh.readline()
-            header = [name.strip() for name in next(csv.reader([first]), [])]
-            values = _read_numbers(fh, len(header)) if header else None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read log: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text CSV log") from None
+    with _opened(path) as fh:
+        first = fh.readline()
+        header = [name.strip() for name in next(csv.reader([first]), [])]
+        values = _read_numbers(fh, len(header)) if header else None
     if values is None:               # not a plain table of numbers: read it cell by cell
         return _read_csv_log_by_cell(path)
     _check_header(path, header)
     return {name: values[:, j] for j, name in enumerate(header)}
+
+
+@contextmanager
+def _opened(path: Path):
+    """The log open for reading; a file that cannot be read, or is not text, as the
+    ValueError naming it."""
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            yield fh
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read log: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text CSV log") from None
 
 
 def _read_numbers(fh, n_columns: int) -> np.ndarray | None:
@@ -134,13 +143,8 @@ def _check_header(path: Path, header: list[str]) -> None:
 def _read_csv_log_by_cell(path: Path) -> dict[str, np.ndarray]:
     """:func:`read_csv_log` one cell at a time: blank cells as NaN, and the line and
     column of the first cell that is not a number."""
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = [row for row in csv.reader(fh) if row]
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read log: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text CSV log") from None
+    with _opened(path) as fh:
+        rows = [row for row in csv.reader(fh) if row]
     if not rows:
         raise ValueError(f"{path}: empty log")
     header = [name.strip() for name in rows[0]]

@@ -191,6 +191,18 @@ def test_garbled_csv_raises_value_error_with_file_name(tmp_path, text, reason):
     assert "garbled.csv" in str(excinfo.value)
 
 
+def test_blank_cells_read_as_nan_and_a_header_alone_as_no_rows(tmp_path):
+    """The two readers behind read_csv_log: a table of numbers (numpy's parser) and the
+    cell-by-cell one it hands anything else to."""
+    path = tmp_path / "log.csv"
+    path.write_text("t,x\n0,\n1,2.5\n")
+    loaded = read_csv_log(path)
+    np.testing.assert_array_equal(loaded["t"], [0.0, 1.0])
+    np.testing.assert_array_equal(loaded["x"], [np.nan, 2.5])
+    path.write_text("t,x\n")
+    assert {k: v.shape for k, v in read_csv_log(path).items()} == {"t": (0,), "x": (0,)}
+
+
 def test_the_readme_figures_script_runs(tmp_path):
     """docs/make_figures.py (the README's figures) on a shorter part of each scenario."""
     import subprocess
