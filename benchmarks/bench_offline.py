@@ -3,7 +3,11 @@
     python benchmarks/bench_offline.py [--repeat 5] [--profile paper] [--scenario paper/fault_free]
 
 Prints the median wall time and real-time factor over the repeats (one process,
-one thread), and the median cost of the two halves of a control period.  A
+one thread), and the median cost of the two halves of a control period.  Each
+repeat also integrates the plant alone for as many control periods as the
+flight has, right after the flight: ``flight_over_plant`` is the median ratio of
+the two, a figure that means the same on a faster or slower machine (and on a
+noisy one, where a flight and the integration after it share the hour).  A
 figure from one machine, not a promise: compare medians and ratios.
 """
 
@@ -25,6 +29,18 @@ from sim_bridge.plant import OctorotorPlant
 def time_flight(scenario, params) -> float:
     t0 = time.perf_counter()
     fly(scenario, params)
+    return time.perf_counter() - t0
+
+
+def time_plant_alone(params, periods: int) -> float:
+    """Wall time of ``periods`` control periods of the plant's integration alone, at hover
+    (the same substeps, gusts and motor model a flight integrates)."""
+    plant = OctorotorPlant(params.plant_vehicle, params.plant)
+    period = params.controller.period_s
+    cmd = plant.omega
+    t0 = time.perf_counter()
+    for _ in range(periods):
+        plant.advance(cmd, period)
     return time.perf_counter() - t0
 
 
@@ -56,7 +72,11 @@ def main() -> None:
     args = ap.parse_args()
     params = load_params(profile=args.profile)
     scenario = load_scenario(args.scenario)
-    walls = [time_flight(scenario, params) for _ in range(args.repeat)]
+    periods = round(scenario.duration_s * params.controller.rate_hz)
+    walls, ratios = [], []
+    for _ in range(args.repeat):
+        walls.append(time_flight(scenario, params))
+        ratios.append(walls[-1] / time_plant_alone(params, periods))
     median = statistics.median(walls)
     report = {
         "scenario": scenario.name,
@@ -69,6 +89,7 @@ def main() -> None:
         "wall_s_min": round(min(walls), 3),
         "wall_s_max": round(max(walls), 3),
         "rtf_median": round(scenario.duration_s / median, 1),
+        "flight_over_plant_median": round(statistics.median(ratios), 2),
         **time_parts(params),
         "python": platform.python_version(),
         "machine": platform.machine(),
