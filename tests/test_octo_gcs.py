@@ -604,10 +604,19 @@ def test_mission_upload_and_download_plan_and_wpl(vehicle, tmp_path):
     assert "no mission" in r.stderr
 
 
+def arm_for_a_takeoff(vehicle):
+    """Arm, for a takeoff that a second octo-gcs commands.  In lockstep at full speed the
+    10 s the vehicle gives itself to take off after arming (COM_DISARM_PRFLT, as PX4)
+    pass in well under a wall second on the ground, less than starting octo-gcs again
+    takes on a loaded machine; so the auto-disarm is turned off first (0, as PX4)."""
+    assert vehicle("params", "set", "COM_DISARM_PRFLT", "0").returncode == 0
+    assert vehicle("arm").stdout.strip() == "armed"
+
+
 def test_arm_takeoff_hold_and_land(vehicle):
     r = vehicle("takeoff", "2", rc=4)                     # not armed: the vehicle says why
     assert "MAV_RESULT_DENIED" in r.stderr and "not armed" in r.stderr
-    assert vehicle("arm").stdout.strip() == "armed"
+    arm_for_a_takeoff(vehicle)
     r = vehicle("takeoff", "2", "--wait", timeout=60)
     assert "reached" in r.stdout
     s = vehicle.status()
@@ -659,7 +668,7 @@ def test_inject_and_fdi_on_the_ground(vehicle):
 
 def test_a_rotor_killed_in_the_hover_is_seen_by_the_fdi(vehicle):
     """Needs the vehicle side of MAV_CMD_INJECT_FAILURE and the FDI_W* stream."""
-    vehicle("arm")
+    arm_for_a_takeoff(vehicle)
     vehicle("takeoff", "2", "--wait", timeout=60)
     assert vehicle("inject", "2", "--off").stdout.strip() == "rotor 2 off"
     s = wait_status(vehicle, lambda s: s["effectiveness"][1] is not None
