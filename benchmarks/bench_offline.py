@@ -44,13 +44,19 @@ def time_plant_alone(params, periods: int) -> float:
     return time.perf_counter() - t0
 
 
-def time_parts(params, n: int = 20000) -> dict:
-    """Median-free micro figures: mean cost of plant.advance and core.step at hover."""
+def hover(params):
+    """A plant at hover and a flight core engaged on it: ``(plant, core, reference,
+    period)``, the reference the fault-free scenario's at its start."""
     plant = OctorotorPlant(params.plant_vehicle, params.plant)
     core = FlightCore(params.vehicle, params.controller)
     core.engage(plant.state, plant.omega)
-    ref = load_scenario("paper/fault_free").reference.at(0.0)
-    period = params.controller.period_s
+    reference = load_scenario("paper/fault_free").reference.at(0.0)
+    return plant, core, reference, params.controller.period_s
+
+
+def time_parts(params, n: int = 20000) -> dict:
+    """Median-free micro figures: mean cost of plant.advance and core.step at hover."""
+    plant, core, ref, period = hover(params)
     cmd = plant.omega
     t0 = time.perf_counter()
     for _ in range(n):

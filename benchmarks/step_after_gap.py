@@ -19,21 +19,16 @@ import platform
 import statistics
 import time
 
-from autopilot.control.core import FlightCore
+from bench_offline import hover  # (this folder: the script's own, first on the path)
+
 from octo_common.params import load_params
-from octo_common.scenario import load_scenario
-from sim_bridge.plant import OctorotorPlant
 
 
 def hover_step(params):
     """A function that runs one control step at hover and returns its wall and thread
     CPU time (us)."""
-    plant = OctorotorPlant(params.plant_vehicle, params.plant)
-    core = FlightCore(params.vehicle, params.controller)
-    core.engage(plant.state, plant.omega)
-    reference = load_scenario("paper/fault_free").reference.at(0.0)
+    plant, core, reference, period = hover(params)
     state, measured = plant.state, plant.measured_rotor_speeds()
-    period = params.controller.period_s
 
     def step() -> tuple[float, float]:
         cpu0, wall0 = time.thread_time_ns(), time.perf_counter_ns()
